@@ -1,0 +1,744 @@
+//! The occupancy grid `M_occ` of Eq. (9) and Algorithm 1's `integrateScan`.
+//!
+//! Cells hold scaled log-odds of occupancy in an `i8` (unknown = 0). A particle's grid is a
+//! table of [`TileRef`]s over a shared [`TileArena`]; its extent is fixed by a [`GridLayout`]
+//! chosen when the filter starts, and a beam that would reach past it is an error naming the
+//! extent that is needed, never a silent clip.
+
+use crate::geometry::Pose2;
+use crate::laser_scan::{BeamClass, LaserScan};
+use crate::tile_arena::{ArenaError, TILE_MASK, TILE_SHIFT, TILE_SIDE, TileArena, TileRef};
+
+/// Real log-odds per unit of the stored `i8` (so ±127 is ±6.35, probability 0.0017 / 0.9983).
+pub const LOG_ODDS_UNIT: f32 = 0.05;
+
+/// Fixed geometry shared by every particle's grid: origin, resolution and extent in tiles.
+///
+/// Invariant: `resolution` finite and > 0, `origin` finite, `1 ≤ tiles_x, tiles_y` and
+/// `tiles_x · TILE_SIDE`, `tiles_y · TILE_SIDE` ≤ 2²⁰ cells, so every cell coordinate and
+/// every tile index fits an `i32` with room to spare. Checked by [`GridLayout::is_valid`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridLayout {
+    resolution: f32,
+    inv_resolution: f32,
+    origin: [f32; 2],
+    tiles_x: u32,
+    tiles_y: u32,
+}
+
+/// Largest grid side in cells.
+pub const MAX_GRID_CELLS_PER_SIDE: u32 = 1 << 20;
+
+/// Errors of the occupancy grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GridError {
+    /// Resolution or extent not positive and finite, or more than
+    /// [`MAX_GRID_CELLS_PER_SIDE`] cells per side.
+    BadLayout,
+    /// The tile table given for a particle has the wrong length.
+    BadTable,
+    /// A beam reaches outside the map. The map would need to span at least
+    /// `[needed_min, needed_max]` (world metres) around its current extent.
+    OutOfBounds {
+        /// Lower-left corner the map would need (m).
+        needed_min: [f32; 2],
+        /// Upper-right corner the map would need (m).
+        needed_max: [f32; 2],
+        /// The map's current lower-left corner (m).
+        map_min: [f32; 2],
+        /// The map's current upper-right corner (m).
+        map_max: [f32; 2],
+    },
+    /// The tile arena failed (full: the map needs more tiles than it was given).
+    Arena(ArenaError),
+}
+
+impl From<ArenaError> for GridError {
+    fn from(e: ArenaError) -> Self {
+        GridError::Arena(e)
+    }
+}
+
+impl GridLayout {
+    /// A layout of at least `width_m × height_m` centred on `center`, rounded up to whole tiles.
+    pub fn new(
+        resolution: f32,
+        center: [f32; 2],
+        width_m: f32,
+        height_m: f32,
+    ) -> Result<Self, GridError> {
+        if !(resolution.is_finite()
+            && resolution > 0.0
+            && width_m.is_finite()
+            && width_m > 0.0
+            && height_m.is_finite()
+            && height_m > 0.0
+            && center[0].is_finite()
+            && center[1].is_finite())
+        {
+            return Err(GridError::BadLayout);
+        }
+        let tile_m = resolution * TILE_SIDE as f32;
+        let tiles = |extent: f32| -> Result<u32, GridError> {
+            let n = libm::ceilf(extent / tile_m);
+            let max_tiles = (MAX_GRID_CELLS_PER_SIDE >> TILE_SHIFT) as f32;
+            if !(n >= 1.0 && n <= max_tiles) {
+                return Err(GridError::BadLayout);
+            }
+            Ok(n as u32)
+        };
+        let tiles_x = tiles(width_m)?;
+        let tiles_y = tiles(height_m)?;
+        let origin = [
+            center[0] - 0.5 * tiles_x as f32 * tile_m,
+            center[1] - 0.5 * tiles_y as f32 * tile_m,
+        ];
+        let layout = GridLayout {
+            resolution,
+            inv_resolution: 1.0 / resolution,
+            origin,
+            tiles_x,
+            tiles_y,
+        };
+        if layout.is_valid() {
+            Ok(layout)
+        } else {
+            Err(GridError::BadLayout)
+        }
+    }
+
+    /// True when the type's invariant holds.
+    #[must_use]
+    pub fn is_valid(&self) -> bool {
+        let max_tiles = MAX_GRID_CELLS_PER_SIDE >> TILE_SHIFT;
+        self.resolution.is_finite()
+            && self.resolution > 0.0
+            && self.inv_resolution.is_finite()
+            && self.origin[0].is_finite()
+            && self.origin[1].is_finite()
+            && (1..=max_tiles).contains(&self.tiles_x)
+            && (1..=max_tiles).contains(&self.tiles_y)
+    }
+
+    /// Cell side (m).
+    #[must_use]
+    pub fn resolution(&self) -> f32 {
+        self.resolution
+    }
+
+    /// World coordinates of the lower-left corner of cell (0, 0).
+    #[must_use]
+    pub fn origin(&self) -> [f32; 2] {
+        self.origin
+    }
+
+    /// Cells along x.
+    #[must_use]
+    pub fn cells_x(&self) -> u32 {
+        self.tiles_x << TILE_SHIFT
+    }
+
+    /// Cells along y.
+    #[must_use]
+    pub fn cells_y(&self) -> u32 {
+        self.tiles_y << TILE_SHIFT
+    }
+
+    /// Tiles along x.
+    #[must_use]
+    pub fn tiles_x(&self) -> u32 {
+        self.tiles_x
+    }
+
+    /// Tiles along y.
+    #[must_use]
+    pub fn tiles_y(&self) -> u32 {
+        self.tiles_y
+    }
+
+    /// Length of a particle's tile table.
+    #[must_use]
+    pub fn tile_count(&self) -> usize {
+        (self.tiles_x as usize).saturating_mul(self.tiles_y as usize)
+    }
+
+    /// Upper-right corner of the map (m).
+    #[must_use]
+    pub fn max_corner(&self) -> [f32; 2] {
+        [
+            self.origin[0] + self.cells_x() as f32 * self.resolution,
+            self.origin[1] + self.cells_y() as f32 * self.resolution,
+        ]
+    }
+
+    /// Continuous cell coordinates of a world point: cell (i, j) covers [i, i+1) × [j, j+1).
+    #[must_use]
+    pub fn to_cell_coords(&self, p: [f32; 2]) -> [f32; 2] {
+        [
+            (p[0] - self.origin[0]) * self.inv_resolution,
+            (p[1] - self.origin[1]) * self.inv_resolution,
+        ]
+    }
+
+    /// The cell containing a world point; `None` outside the map or for non-finite input.
+    #[must_use]
+    pub fn cell_of(&self, p: [f32; 2]) -> Option<(u32, u32)> {
+        let c = self.to_cell_coords(p);
+        let fx = libm::floorf(c[0]);
+        let fy = libm::floorf(c[1]);
+        // NaN fails both comparisons; the upper bounds are exact in f32 (≤ 2²⁰).
+        if fx >= 0.0 && fy >= 0.0 && fx < self.cells_x() as f32 && fy < self.cells_y() as f32 {
+            Some((fx as u32, fy as u32))
+        } else {
+            None
+        }
+    }
+
+    /// Index into a particle's tile table of the tile holding cell (cx, cy), if in range.
+    #[must_use]
+    pub fn tile_index(&self, cx: u32, cy: u32) -> Option<usize> {
+        let tx = cx >> TILE_SHIFT;
+        let ty = cy >> TILE_SHIFT;
+        if tx >= self.tiles_x || ty >= self.tiles_y {
+            return None;
+        }
+        // tx < tiles_x, ty < tiles_y ≤ 2¹⁵: the product fits usize on every target.
+        (ty as usize)
+            .checked_mul(self.tiles_x as usize)
+            .and_then(|row| row.checked_add(tx as usize))
+    }
+}
+
+/// Index of cell (cx, cy) inside its tile.
+#[inline]
+fn in_tile_offset(cx: u32, cy: u32) -> usize {
+    (((cy & TILE_MASK) << TILE_SHIFT) | (cx & TILE_MASK)) as usize
+}
+
+/// Occupancy probability for every stored log-odds value: `1 / (1 + exp(−l · unit))`.
+///
+/// Invariant: entry `k` is the probability of the stored value `k − 128`, in (0, 1).
+#[derive(Clone, Debug)]
+pub struct ProbabilityLut {
+    p: [f32; 256],
+}
+
+impl Default for ProbabilityLut {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ProbabilityLut {
+    /// Builds the table.
+    #[must_use]
+    pub fn new() -> Self {
+        let mut p = [0.5f32; 256];
+        for (k, v) in p.iter_mut().enumerate() {
+            let l = (k as f32 - 128.0) * LOG_ODDS_UNIT;
+            *v = 1.0 / (1.0 + libm::expf(-l));
+        }
+        ProbabilityLut { p }
+    }
+
+    /// Probability of a stored log-odds value.
+    #[inline]
+    #[must_use]
+    pub fn probability(&self, l: i8) -> f32 {
+        // (l as u8) ^ 0x80 maps −128..=127 onto 0..=255.
+        let k = ((l as u8) ^ 0x80) as usize;
+        self.p.get(k).copied().unwrap_or(0.5)
+    }
+}
+
+/// Read-only view of one particle's grid.
+#[derive(Clone, Copy)]
+pub struct GridReader<'g, 'a> {
+    layout: &'g GridLayout,
+    arena: &'g TileArena<'a>,
+    table: &'g [TileRef],
+    lut: &'g ProbabilityLut,
+}
+
+impl<'g, 'a> GridReader<'g, 'a> {
+    /// A view of the grid given by `table`.
+    #[must_use]
+    pub fn new(
+        layout: &'g GridLayout,
+        arena: &'g TileArena<'a>,
+        table: &'g [TileRef],
+        lut: &'g ProbabilityLut,
+    ) -> Self {
+        GridReader {
+            layout,
+            arena,
+            table,
+            lut,
+        }
+    }
+
+    /// The layout.
+    #[must_use]
+    pub fn layout(&self) -> &GridLayout {
+        self.layout
+    }
+
+    /// Stored log-odds of a cell; 0 (unknown) outside the map.
+    #[inline]
+    #[must_use]
+    pub fn log_odds(&self, cx: u32, cy: u32) -> i8 {
+        self.layout
+            .tile_index(cx, cy)
+            .and_then(|t| self.table.get(t))
+            .and_then(|&r| self.arena.tile(r))
+            .and_then(|tile| tile.cells.get(in_tile_offset(cx, cy)))
+            .copied()
+            .unwrap_or(0)
+    }
+
+    /// Occupancy probability of a cell (½ when unknown or outside).
+    #[inline]
+    #[must_use]
+    pub fn probability(&self, cx: u32, cy: u32) -> f32 {
+        self.lut.probability(self.log_odds(cx, cy))
+    }
+
+    /// Probability of a cell of the pyramid level `level` (cells `2^level` fine cells wide): the
+    /// largest log-odds of its block, so walls survive at coarse levels. Signed coordinates;
+    /// anything outside the map is unknown.
+    #[inline]
+    fn level_probability(&self, level: u32, cx: i32, cy: i32) -> f32 {
+        if cx < 0 || cy < 0 {
+            return 0.5;
+        }
+        if level == 0 {
+            return self.probability(cx as u32, cy as u32);
+        }
+        let side = 1u32 << level;
+        let x0 = (cx as u32).saturating_mul(side);
+        let y0 = (cy as u32).saturating_mul(side);
+        let mut best = i8::MIN;
+        let mut any_known = false;
+        for dy in 0..side {
+            for dx in 0..side {
+                let l = self.log_odds(x0.saturating_add(dx), y0.saturating_add(dy));
+                if l != 0 {
+                    any_known = true;
+                }
+                if l > best {
+                    best = l;
+                }
+            }
+        }
+        if any_known {
+            self.lut.probability(best)
+        } else {
+            0.5
+        }
+    }
+
+    /// Bilinear interpolation of the occupancy probability at a world point on pyramid level
+    /// `level`, with its gradient in world units (per metre): `(M, ∂M/∂x, ∂M/∂y, known)`, where
+    /// `known` is false when all four cells are unknown. This is the smooth map of Hector SLAM
+    /// that the scan matcher (Eq. 8) climbs.
+    #[must_use]
+    pub fn interpolate(&self, level: u32, p: [f32; 2]) -> (f32, f32, f32, bool) {
+        let scale = (1u32 << level) as f32;
+        let c = self.layout.to_cell_coords(p);
+        // Cell centres sit at integer + ½.
+        let u = c[0] / scale - 0.5;
+        let v = c[1] / scale - 0.5;
+        if !(u.is_finite() && v.is_finite()) || u < -1.0 || v < -1.0 {
+            return (0.5, 0.0, 0.0, false);
+        }
+        let fu = libm::floorf(u);
+        let fv = libm::floorf(v);
+        let limit = MAX_GRID_CELLS_PER_SIDE as f32;
+        if fu > limit || fv > limit {
+            return (0.5, 0.0, 0.0, false);
+        }
+        let (i, j) = (fu as i32, fv as i32);
+        let (ax, ay) = (u - fu, v - fv);
+        let i1 = i.saturating_add(1);
+        let j1 = j.saturating_add(1);
+        let m00 = self.level_probability(level, i, j);
+        let m10 = self.level_probability(level, i1, j);
+        let m01 = self.level_probability(level, i, j1);
+        let m11 = self.level_probability(level, i1, j1);
+        let known = m00 != 0.5 || m10 != 0.5 || m01 != 0.5 || m11 != 0.5;
+        let m = (1.0 - ay) * ((1.0 - ax) * m00 + ax * m10) + ay * ((1.0 - ax) * m01 + ax * m11);
+        let du = (1.0 - ay) * (m10 - m00) + ay * (m11 - m01);
+        let dv = (1.0 - ax) * (m01 - m00) + ax * (m11 - m10);
+        let k = self.layout.inv_resolution / scale;
+        (m, du * k, dv * k, known)
+    }
+}
+
+/// Parameters of the grid update, in stored log-odds units.
+///
+/// Invariant: `hit > 0`, `miss < 0`, `min < 0 < max`; ranges finite and ≥ 0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridUpdateParams {
+    /// Increment of the cell a beam ends in.
+    pub hit: i8,
+    /// Increment (negative) of each cell a beam crosses.
+    pub miss: i8,
+    /// Lower clamp.
+    pub min: i8,
+    /// Upper clamp.
+    pub max: i8,
+    /// Beams longer than this mark free space up to it and no hit (m).
+    pub max_usable_range: f32,
+    /// No-return beams mark free space up to this range (m); 0 disables.
+    pub no_return_free_range: f32,
+}
+
+impl GridUpdateParams {
+    /// True when the type's invariant holds.
+    #[must_use]
+    pub fn is_valid(&self) -> bool {
+        self.hit > 0
+            && self.miss < 0
+            && self.min < 0
+            && self.max > 0
+            && self.max_usable_range.is_finite()
+            && self.max_usable_range > 0.0
+            && self.no_return_free_range.is_finite()
+            && self.no_return_free_range >= 0.0
+    }
+}
+
+/// What one `integrateScan` did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IntegrateStats {
+    /// Cell updates applied (a cell crossed by two beams counts twice).
+    pub cell_updates: u32,
+    /// Beams that carved free space without a hit (too long, or no return).
+    pub free_only_beams: u32,
+}
+
+/// One beam's ray in world cell coordinates.
+#[derive(Clone, Copy)]
+struct Ray {
+    end: (u32, u32),
+    hit: bool,
+    weight: f32,
+}
+
+/// Writes cells of one particle's grid through copy-on-write, caching the current tile.
+struct GridWriter<'w, 'a> {
+    layout: &'w GridLayout,
+    arena: &'w mut TileArena<'a>,
+    table: &'w mut [TileRef],
+    cached_tile: usize,
+    cached_index: usize,
+    updates: u32,
+}
+
+impl GridWriter<'_, '_> {
+    #[inline]
+    fn add(&mut self, cx: u32, cy: u32, delta: i8, min: i8, max: i8) -> Result<(), GridError> {
+        let t = self.layout.tile_index(cx, cy).ok_or(GridError::BadTable)?;
+        if t != self.cached_tile {
+            let slot = self.table.get_mut(t).ok_or(GridError::BadTable)?;
+            self.cached_index = self.arena.make_unique(slot)?;
+            self.cached_tile = t;
+        }
+        let cells = self
+            .arena
+            .cells_mut(self.cached_index)
+            .ok_or(GridError::Arena(ArenaError::DanglingRef))?;
+        if let Some(c) = cells.get_mut(in_tile_offset(cx, cy)) {
+            *c = c.saturating_add(delta).clamp(min, max);
+        }
+        self.updates = self.updates.saturating_add(1);
+        Ok(())
+    }
+
+    /// Applies `delta` to every cell from `start` up to but excluding `end` (Bresenham).
+    fn trace_free(
+        &mut self,
+        start: (u32, u32),
+        end: (u32, u32),
+        delta: i8,
+        min: i8,
+        max: i8,
+    ) -> Result<(), GridError> {
+        // Coordinates are < 2²⁰, so these i32 values and their sums cannot overflow.
+        let (x0, y0) = (start.0 as i32, start.1 as i32);
+        let (x1, y1) = (end.0 as i32, end.1 as i32);
+        let dx = x1.abs_diff(x0) as i32;
+        let dy = 0i32.saturating_sub(y1.abs_diff(y0) as i32);
+        let sx = if x0 < x1 { 1 } else { -1 };
+        let sy = if y0 < y1 { 1 } else { -1 };
+        let (mut x, mut y) = (x0, y0);
+        let mut err = dx.saturating_add(dy);
+        // Bresenham visits at most dx + |dy| + 1 cells.
+        let bound = dx.saturating_sub(dy).saturating_add(1);
+        for _ in 0..bound {
+            if x == x1 && y == y1 {
+                break;
+            }
+            self.add(x as u32, y as u32, delta, min, max)?;
+            let e2 = err.saturating_mul(2);
+            if e2 >= dy {
+                err = err.saturating_add(dy);
+                x = x.saturating_add(sx);
+            }
+            if e2 <= dx {
+                err = err.saturating_add(dx);
+                y = y.saturating_add(sy);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Scales a stored increment by a beam weight in [0, 1], rounding to nearest.
+#[inline]
+fn weighted(step: i8, weight: f32) -> i8 {
+    libm::roundf(f32::from(step) * weight) as i8
+}
+
+/// `integrateScan(M_occ, x_t, z_t)` of Algorithm 1: every beam lowers the log-odds of the cells
+/// it crosses and raises the cell it ends in, each change scaled by the beam's weight. All
+/// misses of a scan are applied before its hits, so a wall is not erased by the beams that
+/// graze it. Before any cell changes, every ray is checked to lie inside the map: a scan that
+/// does not fit changes nothing and returns [`GridError::OutOfBounds`].
+pub fn integrate_scan<const N: usize>(
+    layout: &GridLayout,
+    arena: &mut TileArena<'_>,
+    table: &mut [TileRef],
+    pose: &Pose2,
+    scan: &LaserScan<N>,
+    params: &GridUpdateParams,
+) -> Result<IntegrateStats, GridError> {
+    if table.len() != layout.tile_count() {
+        return Err(GridError::BadTable);
+    }
+    let origin_w = pose.transform_point(scan.origin());
+    let origin_cell = layout.cell_of(origin_w);
+    let mut lo = origin_w;
+    let mut hi = origin_w;
+    let mut fits = origin_cell.is_some();
+    let mut stats = IntegrateStats::default();
+    let ray_of = |b: &crate::laser_scan::Beam| -> Option<(f32, bool)> {
+        if b.weight <= 0.0 {
+            return None;
+        }
+        match b.class {
+            BeamClass::Hit if b.range <= params.max_usable_range => Some((b.range, true)),
+            BeamClass::Hit => Some((params.max_usable_range, false)),
+            BeamClass::NoReturn if params.no_return_free_range > 0.0 => Some((
+                params.no_return_free_range.min(params.max_usable_range),
+                false,
+            )),
+            _ => None,
+        }
+    };
+    // Pass 1: every endpoint must be in the map.
+    for b in scan.beams() {
+        if let Some((r, _)) = ray_of(&b) {
+            let o = scan.origin();
+            let e = pose.transform_point([o[0] + r * b.dir[0], o[1] + r * b.dir[1]]);
+            lo = [lo[0].min(e[0]), lo[1].min(e[1])];
+            hi = [hi[0].max(e[0]), hi[1].max(e[1])];
+            if layout.cell_of(e).is_none() {
+                fits = false;
+            }
+        }
+    }
+    let Some(start) = origin_cell.filter(|_| fits) else {
+        return Err(GridError::OutOfBounds {
+            needed_min: lo,
+            needed_max: hi,
+            map_min: layout.origin(),
+            map_max: layout.max_corner(),
+        });
+    };
+    let mut w = GridWriter {
+        layout,
+        arena,
+        table,
+        cached_tile: usize::MAX,
+        cached_index: 0,
+        updates: 0,
+    };
+    // Passes 2 and 3: misses along every ray, then the hits.
+    for pass_hits in [false, true] {
+        for b in scan.beams() {
+            let Some((r, hit)) = ray_of(&b) else { continue };
+            let o = scan.origin();
+            let e = pose.transform_point([o[0] + r * b.dir[0], o[1] + r * b.dir[1]]);
+            let Some(end) = layout.cell_of(e) else {
+                continue;
+            };
+            let ray = Ray {
+                end,
+                hit,
+                weight: b.weight,
+            };
+            if pass_hits {
+                if ray.hit {
+                    let d = weighted(params.hit, ray.weight);
+                    if d != 0 {
+                        w.add(ray.end.0, ray.end.1, d, params.min, params.max)?;
+                    }
+                }
+            } else {
+                let d = weighted(params.miss, ray.weight);
+                if d != 0 {
+                    w.trace_free(start, ray.end, d, params.min, params.max)?;
+                }
+                if !ray.hit {
+                    stats.free_only_beams = stats.free_only_beams.saturating_add(1);
+                }
+            }
+        }
+    }
+    stats.cell_updates = w.updates;
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::laser_scan::{BeamReading, ScanGeometry};
+    use crate::tile_arena::Tile;
+    use crate::time::Timestamp;
+    use proptest::prelude::*;
+    use std::vec;
+
+    fn params() -> GridUpdateParams {
+        GridUpdateParams {
+            hit: 18,
+            miss: -8,
+            min: -100,
+            max: 100,
+            max_usable_range: 20.0,
+            no_return_free_range: 0.0,
+        }
+    }
+
+    #[test]
+    fn layout_rounds_up_and_rejects_nonsense() {
+        let l = GridLayout::new(0.05, [0.0, 0.0], 10.0, 5.0).unwrap();
+        assert_eq!(l.tiles_x(), 7); // 10 / 1.6 = 6.25 → 7
+        assert_eq!(l.tiles_y(), 4);
+        assert!(GridLayout::new(0.0, [0.0, 0.0], 10.0, 5.0).is_err());
+        assert!(GridLayout::new(0.05, [f32::NAN, 0.0], 10.0, 5.0).is_err());
+        assert!(GridLayout::new(0.001, [0.0, 0.0], 1e9, 5.0).is_err());
+    }
+
+    proptest! {
+        /// No world coordinate, however large or NaN, maps to a cell outside the grid.
+        #[test]
+        fn cell_of_is_in_bounds(x in proptest::num::f32::ANY, y in proptest::num::f32::ANY) {
+            let l = GridLayout::new(0.05, [1.0, -2.0], 20.0, 30.0).unwrap();
+            if let Some((cx, cy)) = l.cell_of([x, y]) {
+                prop_assert!(cx < l.cells_x() && cy < l.cells_y());
+                prop_assert!(l.tile_index(cx, cy).unwrap() < l.tile_count());
+            }
+        }
+
+        /// Any pose and any beam: integration either fits and stays in bounds, or changes nothing.
+        #[test]
+        fn integration_in_bounds_or_untouched(
+            x in -30.0f32..30.0, y in -30.0f32..30.0, th in -4.0f32..4.0,
+            ranges in proptest::collection::vec(-1.0f32..40.0, 1..40),
+        ) {
+            let layout = GridLayout::new(0.1, [0.0, 0.0], 20.0, 20.0).unwrap();
+            let mut tiles = vec![Tile::UNKNOWN; 64];
+            let mut refs = vec![0u32; 64];
+            let mut free = vec![0u32; 64];
+            let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+            let mut table = vec![TileRef::NONE; layout.tile_count()];
+            let readings: std::vec::Vec<_> = ranges.iter().map(|&r| BeamReading::Range(r)).collect();
+            let g = ScanGeometry { angle_min: -1.5, angle_increment: 0.07, min_range: 0.1, max_range: 30.0, sensor_pose: Pose2::IDENTITY };
+            let scan = LaserScan::<64>::new(Timestamp(0), g, &readings, None).unwrap();
+            let res = integrate_scan(&layout, &mut arena, &mut table, &Pose2::new(x, y, th), &scan, &params());
+            match res {
+                Ok(_) => prop_assert!(arena.is_valid()),
+                Err(GridError::OutOfBounds { .. }) => prop_assert_eq!(arena.live(), 0),
+                Err(GridError::Arena(ArenaError::Full { .. })) => {}
+                Err(e) => prop_assert!(false, "unexpected {:?}", e),
+            }
+        }
+    }
+
+    #[test]
+    fn a_wall_is_mapped_and_free_space_cleared() {
+        let layout = GridLayout::new(0.05, [0.0, 0.0], 10.0, 10.0).unwrap();
+        let mut tiles = vec![Tile::UNKNOWN; 64];
+        let mut refs = vec![0u32; 64];
+        let mut free = vec![0u32; 64];
+        let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+        let mut table = vec![TileRef::NONE; layout.tile_count()];
+        // One beam straight ahead hitting a wall at 2 m.
+        let g = ScanGeometry {
+            angle_min: 0.0,
+            angle_increment: 0.01,
+            min_range: 0.1,
+            max_range: 30.0,
+            sensor_pose: Pose2::IDENTITY,
+        };
+        let scan = LaserScan::<4>::new(Timestamp(0), g, &[BeamReading::Range(2.0)], None).unwrap();
+        for _ in 0..3 {
+            integrate_scan(
+                &layout,
+                &mut arena,
+                &mut table,
+                &Pose2::IDENTITY,
+                &scan,
+                &params(),
+            )
+            .unwrap();
+        }
+        let lut = ProbabilityLut::new();
+        let r = GridReader::new(&layout, &arena, &table, &lut);
+        let (wx, wy) = layout.cell_of([2.0, 0.0]).unwrap();
+        assert!(r.probability(wx, wy) > 0.9);
+        let (fx, fy) = layout.cell_of([1.0, 0.0]).unwrap();
+        assert!(r.probability(fx, fy) < 0.3);
+        let (ux, uy) = layout.cell_of([-2.0, 1.0]).unwrap();
+        assert_eq!(r.log_odds(ux, uy), 0);
+        // The smooth map rises towards the wall.
+        let (m, gx, _, known) = r.interpolate(0, [1.99, 0.025]);
+        assert!(known && m > 0.2 && gx > 0.0);
+    }
+
+    #[test]
+    fn out_of_map_scan_changes_nothing_and_names_extent() {
+        let layout = GridLayout::new(0.05, [0.0, 0.0], 4.0, 4.0).unwrap();
+        let mut tiles = vec![Tile::UNKNOWN; 64];
+        let mut refs = vec![0u32; 64];
+        let mut free = vec![0u32; 64];
+        let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+        let mut table = vec![TileRef::NONE; layout.tile_count()];
+        let g = ScanGeometry {
+            angle_min: 0.0,
+            angle_increment: 0.01,
+            min_range: 0.1,
+            max_range: 30.0,
+            sensor_pose: Pose2::IDENTITY,
+        };
+        let scan = LaserScan::<4>::new(Timestamp(0), g, &[BeamReading::Range(9.0)], None).unwrap();
+        let e = integrate_scan(
+            &layout,
+            &mut arena,
+            &mut table,
+            &Pose2::IDENTITY,
+            &scan,
+            &params(),
+        )
+        .unwrap_err();
+        match e {
+            GridError::OutOfBounds { needed_max, .. } => {
+                assert!((needed_max[0] - 9.0).abs() < 1e-3)
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(arena.live(), 0);
+    }
+}

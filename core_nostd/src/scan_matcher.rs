@@ -1,0 +1,468 @@
+//! The mode search of Eq. (8): `x_t* = argmax_x Pr(x | M_{t−1}, x_t⁺, z_t, o_t)`.
+//!
+//! The objective is the negative log of the three factors of the proposal's target (Eqs. 5, 9):
+//!
+//! * the scan: every matchable beam endpoint `p_b` (robot frame, weight `w_b`) should land on an
+//!   occupied cell of the smooth, bilinearly interpolated occupancy map `M` (as Hector SLAM
+//!   climbs it): `E_z = λ_z Σ_b w_b · ½ (1 − M(x ⊕ p_b))²`, with `λ_z` the scan's weight (the
+//!   beams of one scan are not independent, so their joint log-likelihood is tempered, as
+//!   GMapping's gain does);
+//! * the text: every observation associated with a landmark contributes
+//!   `E_o = λ_o · ½ yᵀ Q⁻¹ y` (Eqs. 15–16) at the pose of its capture time;
+//! * the motion prior around `x_t⁺`: `½ eᵀ Λ e`.
+//!
+//! It is minimised by Levenberg–Marquardt on a coarse-to-fine pyramid of the map (coarse cells
+//! take the largest log-odds of their block, so walls survive). The search fails — and Algorithm
+//! 1 falls back to the motion model — when too few beams fall on known map, when the result is
+//! not finite, or when it moved further than a stated bound from `x_t⁺`.
+
+use crate::context_ekf::{ContextEkf, RangeBearing};
+use crate::geometry::{Pose2, wrap_angle};
+use crate::motion_model::{LN_TWO_PI, world_error};
+use crate::occupancy_grid::GridReader;
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+/// A beam endpoint in the robot frame, with the beam's weight in (0, 1].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MatchPoint {
+    /// Endpoint in the robot frame (m).
+    pub p: [f32; 2],
+    /// Weight in (0, 1].
+    pub w: f32,
+}
+
+/// A text observation associated with a landmark, as a term of the objective.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextTerm {
+    /// Pose of capture time in the frame of the pose being estimated (from odometry).
+    pub delta: Pose2,
+    /// The measurement.
+    pub z: RangeBearing,
+    /// The landmark it is associated with.
+    pub landmark: ContextEkf,
+}
+
+/// Parameters of the mode search.
+///
+/// Invariant: `1 ≤ levels ≤ 4`, `max_iterations ≥ 1`, weights finite and ≥ 0, fractions in
+/// [0, 1], bounds finite and > 0. Checked by [`MatcherParams::is_valid`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct MatcherParams {
+    /// Pyramid levels (1 = the fine map only; each level doubles the cell).
+    pub levels: u8,
+    /// Levenberg–Marquardt iterations per level.
+    pub max_iterations: u8,
+    /// `λ_z`: weight of the scan's log-likelihood.
+    pub scan_weight: f32,
+    /// `λ_o`: weight of the text log-likelihood.
+    pub text_weight: f32,
+    /// Fewer beams than this fraction of the matchable ones on known map: failure.
+    pub min_known_fraction: f32,
+    /// Fewer known beams than this: failure.
+    pub min_known_points: u16,
+    /// A mode further than this from `x_t⁺` is a failure (m).
+    pub max_correction_xy: f32,
+    /// A mode turned further than this from `x_t⁺` is a failure (rad).
+    pub max_correction_theta: f32,
+}
+
+impl MatcherParams {
+    /// True when the type's invariant holds.
+    #[must_use]
+    pub fn is_valid(&self) -> bool {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        (1..=4).contains(&self.levels)
+            && self.max_iterations >= 1
+            && self.scan_weight.is_finite()
+            && self.scan_weight >= 0.0
+            && self.text_weight.is_finite()
+            && self.text_weight >= 0.0
+            && (0.0..=1.0).contains(&self.min_known_fraction)
+            && pos(self.max_correction_xy)
+            && pos(self.max_correction_theta)
+    }
+}
+
+/// Why the mode search failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatchFailure {
+    /// Too few beams on known map (an empty map, or the robot drove into the unknown).
+    NotEnoughOverlap,
+    /// The optimiser produced a non-finite pose or cost.
+    NotFinite,
+    /// The mode is further from `x_t⁺` than the configured bound.
+    TooFar,
+}
+
+/// A successful mode search.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MatchResult {
+    /// `x_t*`.
+    pub pose: Pose2,
+    /// The objective at the mode.
+    pub cost: f32,
+    /// Accepted iterations over all levels.
+    pub iterations: u32,
+    /// Beams on known map at the mode (fine level).
+    pub known_points: u32,
+}
+
+/// The motion prior: `x_t⁺` and the information matrix of the world-frame error.
+#[derive(Clone, Copy, Debug)]
+pub struct MotionPrior {
+    /// `x_t⁺`.
+    pub mean: Pose2,
+    /// Inverse covariance of `(x − x⁺, y − y⁺, θ − θ⁺)`.
+    pub information: Matrix3<f32>,
+}
+
+#[derive(Clone, Copy)]
+struct Eval {
+    cost: f32,
+    g: Vector3<f32>,
+    h: Matrix3<f32>,
+    known: u32,
+}
+
+/// The objective of Eq. (8) for one particle.
+pub struct Objective<'o, 'g, 'a> {
+    /// The particle's grid.
+    pub grid: GridReader<'g, 'a>,
+    /// Matchable beam endpoints.
+    pub points: &'o [MatchPoint],
+    /// Associated text observations.
+    pub texts: &'o [TextTerm],
+    /// Search parameters.
+    pub params: &'o MatcherParams,
+}
+
+impl Objective<'_, '_, '_> {
+    fn evaluate(&self, level: u32, x: &Pose2, prior: Option<&MotionPrior>) -> Eval {
+        let (s, c) = libm::sincosf(x.theta);
+        let mut cost = 0.0f32;
+        let mut g = Vector3::zeros();
+        let mut h = Matrix3::zeros();
+        let mut known = 0u32;
+        let lz = self.params.scan_weight;
+        for mp in self.points {
+            let [px, py] = mp.p;
+            let wx = x.x + c * px - s * py;
+            let wy = x.y + s * px + c * py;
+            let (m, dmx, dmy, is_known) = self.grid.interpolate(level, [wx, wy]);
+            if is_known {
+                known = known.saturating_add(1);
+            }
+            let r = 1.0 - m;
+            let w = lz * mp.w;
+            cost += 0.5 * w * r * r;
+            // ∂r/∂x = −∇M · ∂(x ⊕ p)/∂x.
+            let dth = dmx * (-s * px - c * py) + dmy * (c * px - s * py);
+            let j = Vector3::new(-dmx, -dmy, -dth);
+            g += j * (w * r);
+            h += j * j.transpose() * w;
+        }
+        let lo = self.params.text_weight;
+        for t in self.texts {
+            if let Some((y, jy, q_inv)) = text_residual(t, x) {
+                let qy = q_inv * y;
+                cost += 0.5 * lo * y.dot(&qy);
+                g += jy.transpose() * qy * lo;
+                h += jy.transpose() * q_inv * jy * lo;
+            }
+        }
+        if let Some(p) = prior {
+            let e = world_error(x, &p.mean);
+            let e = Vector3::new(e[0], e[1], e[2]);
+            let ie = p.information * e;
+            cost += 0.5 * e.dot(&ie);
+            g += ie;
+            h += p.information;
+        }
+        Eval { cost, g, h, known }
+    }
+
+    /// `(ln Pr(z | M, x) · λ_z, ln Pr(o | K, x) · λ_o)` on the fine map, for the associated
+    /// text terms only (the caller adds the constant of the unassociated ones).
+    #[must_use]
+    pub fn log_likelihood(&self, x: &Pose2) -> (f32, f32) {
+        let (s, c) = libm::sincosf(x.theta);
+        let mut ez = 0.0f32;
+        for mp in self.points {
+            let [px, py] = mp.p;
+            let (m, _, _, _) = self
+                .grid
+                .interpolate(0, [x.x + c * px - s * py, x.y + s * px + c * py]);
+            let r = 1.0 - m;
+            ez += 0.5 * mp.w * r * r;
+        }
+        let mut lo = 0.0f32;
+        for t in self.texts {
+            if let Some((y, _, q_inv)) = text_residual(t, x) {
+                let det_q_inv = q_inv.determinant();
+                lo += -0.5 * y.dot(&(q_inv * y)) + 0.5 * libm::logf(det_q_inv) - LN_TWO_PI;
+            }
+        }
+        (-self.params.scan_weight * ez, self.params.text_weight * lo)
+    }
+
+    /// Eq. (8): the mode, searched from `init` with the motion prior.
+    pub fn find_mode(
+        &self,
+        init: &Pose2,
+        prior: &MotionPrior,
+    ) -> Result<MatchResult, MatchFailure> {
+        let p = self.params;
+        let matchable = u32::try_from(self.points.len()).unwrap_or(u32::MAX);
+        let start = self.evaluate(0, init, Some(prior));
+        let need = (p.min_known_fraction * matchable as f32).max(f32::from(p.min_known_points));
+        if (start.known as f32) < need {
+            return Err(MatchFailure::NotEnoughOverlap);
+        }
+        let mut x = *init;
+        let mut iterations = 0u32;
+        let levels = u32::from(p.levels.clamp(1, 4));
+        let mut final_eval = start;
+        for level in (0..levels).rev() {
+            let mut cur = if level == 0 && iterations == 0 {
+                start
+            } else {
+                self.evaluate(level, &x, Some(prior))
+            };
+            let mut damping = 1e-3f32;
+            for _ in 0..p.max_iterations {
+                let mut a = cur.h;
+                a.m11 += damping * a.m11.max(1e-6) + 1e-9;
+                a.m22 += damping * a.m22.max(1e-6) + 1e-9;
+                a.m33 += damping * a.m33.max(1e-6) + 1e-9;
+                let Some(ch) = a.cholesky() else {
+                    damping *= 10.0;
+                    continue;
+                };
+                let step = ch.solve(&(-cur.g));
+                if !(step.x.is_finite() && step.y.is_finite() && step.z.is_finite()) {
+                    return Err(MatchFailure::NotFinite);
+                }
+                let cand = Pose2::new(x.x + step.x, x.y + step.y, x.theta + step.z);
+                let e = self.evaluate(level, &cand, Some(prior));
+                if e.cost.is_finite() && e.cost <= cur.cost {
+                    x = cand;
+                    cur = e;
+                    iterations = iterations.saturating_add(1);
+                    damping = (damping * 0.3).max(1e-7);
+                    if libm::hypotf(step.x, step.y) < 1e-4 && libm::fabsf(step.z) < 1e-4 {
+                        break;
+                    }
+                } else {
+                    damping *= 10.0;
+                    if damping > 1e4 {
+                        break;
+                    }
+                }
+            }
+            final_eval = cur;
+        }
+        if !(x.is_valid() && final_eval.cost.is_finite()) {
+            return Err(MatchFailure::NotFinite);
+        }
+        let d = world_error(&x, &prior.mean);
+        if libm::hypotf(d[0], d[1]) > p.max_correction_xy
+            || libm::fabsf(d[2]) > p.max_correction_theta
+        {
+            return Err(MatchFailure::TooFar);
+        }
+        Ok(MatchResult {
+            pose: x,
+            cost: final_eval.cost,
+            iterations,
+            known_points: final_eval.known,
+        })
+    }
+}
+
+/// The residual `y = z − h(κ, x ⊕ δ)` of a text term, its Jacobian with respect to `x`, and
+/// `Q⁻¹` (Eqs. 15–16), at pose `x`. `None` when degenerate.
+fn text_residual(
+    t: &TextTerm,
+    x: &Pose2,
+) -> Option<(
+    Vector2<f32>,
+    nalgebra::Matrix2x3<f32>,
+    nalgebra::Matrix2<f32>,
+)> {
+    let capture = x.compose(&t.delta);
+    let inn = t.landmark.innovation(&capture, &t.z)?;
+    // ∂(x ⊕ δ)/∂x.
+    let (s, c) = libm::sincosf(x.theta);
+    let dp = Matrix3::new(
+        1.0,
+        0.0,
+        -s * t.delta.x - c * t.delta.y,
+        0.0,
+        1.0,
+        c * t.delta.x - s * t.delta.y,
+        0.0,
+        0.0,
+        1.0,
+    );
+    // y = z − h, so ∂y/∂x = −∂h/∂p · ∂p/∂x.
+    let jy = -(inn.j_pose * dp);
+    let y = Vector2::new(inn.residual.x, wrap_angle(inn.residual.y));
+    Some((y, jy, inn.q_inv))
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::laser_scan::{BeamReading, LaserScan, ScanGeometry};
+    use crate::occupancy_grid::{GridLayout, GridUpdateParams, ProbabilityLut, integrate_scan};
+    use crate::tile_arena::{Tile, TileArena, TileRef};
+    use crate::time::Timestamp;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// Ranges of a 360-beam scan from `pose` inside a 6 × 4 m room with a 1 m box in it.
+    pub(crate) fn room_scan(pose: &Pose2) -> Vec<BeamReading> {
+        // The room is turned by 0.3 rad so its walls are not aligned with the grid.
+        let rot = Pose2::new(0.0, 0.0, 0.3);
+        let segs: [([f32; 2], [f32; 2]); 8] = [
+            ([-3.0, -2.0], [3.0, -2.0]),
+            ([3.0, -2.0], [3.0, 2.0]),
+            ([3.0, 2.0], [-3.0, 2.0]),
+            ([-3.0, 2.0], [-3.0, -2.0]),
+            ([1.0, 0.5], [2.0, 0.5]),
+            ([2.0, 0.5], [2.0, 1.5]),
+            ([2.0, 1.5], [1.0, 1.5]),
+            ([1.0, 1.5], [1.0, 0.5]),
+        ]
+        .map(|(p, q)| (rot.transform_point(p), rot.transform_point(q)));
+        (0..360)
+            .map(|i| {
+                let a = pose.theta + (i as f32) * core::f32::consts::PI / 180.0;
+                let (dx, dy) = (a.cos(), a.sin());
+                let mut best = f32::INFINITY;
+                for (p, q) in segs {
+                    let (ex, ey) = (q[0] - p[0], q[1] - p[1]);
+                    let den = dx * ey - dy * ex;
+                    if den.abs() < 1e-9 {
+                        continue;
+                    }
+                    let (wx, wy) = (p[0] - pose.x, p[1] - pose.y);
+                    let t = (wx * ey - wy * ex) / den;
+                    let u = (wx * dy - wy * dx) / den;
+                    if t > 0.0 && (0.0..=1.0).contains(&u) {
+                        best = best.min(t);
+                    }
+                }
+                BeamReading::Range(best)
+            })
+            .collect()
+    }
+
+    fn geometry() -> ScanGeometry {
+        ScanGeometry {
+            angle_min: 0.0,
+            angle_increment: core::f32::consts::PI / 180.0,
+            min_range: 0.05,
+            max_range: 20.0,
+            sensor_pose: Pose2::IDENTITY,
+        }
+    }
+
+    fn params() -> MatcherParams {
+        MatcherParams {
+            levels: 2,
+            max_iterations: 20,
+            scan_weight: 1.0,
+            text_weight: 1.0,
+            min_known_fraction: 0.3,
+            min_known_points: 10,
+            max_correction_xy: 0.5,
+            max_correction_theta: 0.5,
+        }
+    }
+
+    #[test]
+    fn recovers_a_displaced_pose() {
+        let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 6.0).unwrap();
+        let n = 256;
+        let mut tiles = vec![Tile::UNKNOWN; n];
+        let mut refs = vec![0u32; n];
+        let mut free = vec![0u32; n];
+        let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+        let mut table = vec![TileRef::NONE; layout.tile_count()];
+        let gp = GridUpdateParams {
+            hit: 18,
+            miss: -8,
+            min: -100,
+            max: 100,
+            max_usable_range: 20.0,
+            no_return_free_range: 0.0,
+        };
+        for k in 0..5 {
+            let pose = Pose2::new(-1.0 + 0.3 * k as f32, -0.5, 0.1 * k as f32);
+            let scan =
+                LaserScan::<360>::new(Timestamp(0), geometry(), &room_scan(&pose), None).unwrap();
+            integrate_scan(&layout, &mut arena, &mut table, &pose, &scan, &gp).unwrap();
+        }
+        let truth = Pose2::new(-0.2, -0.3, 0.25);
+        let scan =
+            LaserScan::<360>::new(Timestamp(0), geometry(), &room_scan(&truth), None).unwrap();
+        let points: Vec<MatchPoint> = scan
+            .beams()
+            .map(|b| MatchPoint {
+                p: [b.range * b.dir[0], b.range * b.dir[1]],
+                w: 1.0,
+            })
+            .collect();
+        let lut = ProbabilityLut::new();
+        let obj = Objective {
+            grid: GridReader::new(&layout, &arena, &table, &lut),
+            points: &points,
+            texts: &[],
+            params: &params(),
+        };
+        let init = truth.compose(&Pose2::new(0.06, -0.05, 0.04));
+        let prior = MotionPrior {
+            mean: init,
+            information: Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0)),
+        };
+        let r = obj.find_mode(&init, &prior).unwrap();
+        let e = truth.between(&r.pose);
+        assert!(e.translation_norm() < 0.01, "{e:?}");
+        assert!(e.theta.abs() < 0.005, "{e:?}");
+        // The likelihood peaks near the truth.
+        assert!(obj.log_likelihood(&r.pose).0 > obj.log_likelihood(&init).0);
+    }
+
+    #[test]
+    fn empty_map_is_a_failure() {
+        let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 6.0).unwrap();
+        let mut tiles = vec![Tile::UNKNOWN; 4];
+        let mut refs = vec![0u32; 4];
+        let mut free = vec![0u32; 4];
+        let arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+        let table = vec![TileRef::NONE; layout.tile_count()];
+        let lut = ProbabilityLut::new();
+        let points = [MatchPoint {
+            p: [1.0, 0.0],
+            w: 1.0,
+        }; 50];
+        let obj = Objective {
+            grid: GridReader::new(&layout, &arena, &table, &lut),
+            points: &points,
+            texts: &[],
+            params: &params(),
+        };
+        let prior = MotionPrior {
+            mean: Pose2::IDENTITY,
+            information: Matrix3::identity(),
+        };
+        assert_eq!(
+            obj.find_mode(&Pose2::IDENTITY, &prior),
+            Err(MatchFailure::NotEnoughOverlap)
+        );
+    }
+}
