@@ -136,6 +136,7 @@ pub enum Outcome {
 
 /// Counters of everything the filter refused, dropped, clamped or fell back on.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct FilterStats {
     /// Readings passed to `process`.
     pub readings: u64,
@@ -147,6 +148,10 @@ pub struct FilterStats {
     pub odometry_jumps: u32,
     /// Odometry poses rejected as non-finite.
     pub invalid_odometry: u32,
+    /// Objective evaluations of the mode search (one pass over the beams each).
+    pub matcher_evaluations: u64,
+    /// Likelihood evaluations of proposal samples (one pass over the beams each).
+    pub sample_evaluations: u64,
     /// Particle updates whose mode search failed (motion-model fall-back).
     pub match_failures: u64,
     /// Particle updates whose proposal could not be fitted (motion-model fall-back).
@@ -779,7 +784,13 @@ impl<'a> ContextSlam<'a> {
             };
             let fitted = match objective.find_mode(&x_plus, &prior) {
                 Ok(mode) => {
+                    self.stats.matcher_evaluations = self
+                        .stats
+                        .matcher_evaluations
+                        .saturating_add(u64::from(mode.evaluations));
                     let ns = sample_offsets(&self.config.proposal, &mut self.rng, &mut offsets);
+                    self.stats.sample_evaluations =
+                        self.stats.sample_evaluations.saturating_add(ns as u64);
                     for (o, ll) in offsets.iter().zip(sample_ll.iter_mut()).take(ns) {
                         let x = Pose2::new(
                             mode.pose.x + o[0],

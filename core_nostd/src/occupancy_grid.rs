@@ -290,8 +290,8 @@ impl<'g, 'a> GridReader<'g, 'a> {
         self.layout
             .tile_index(cx, cy)
             .and_then(|t| self.table.get(t))
-            .and_then(|&r| self.arena.tile(r))
-            .and_then(|tile| tile.cells.get(in_tile_offset(cx, cy)))
+            .and_then(|&r| self.arena.tile_data(r))
+            .and_then(|tile| tile.get(in_tile_offset(cx, cy)))
             .copied()
             .unwrap_or(0)
     }
@@ -303,69 +303,103 @@ impl<'g, 'a> GridReader<'g, 'a> {
         self.lut.probability(self.log_odds(cx, cy))
     }
 
-    /// Probability of a cell of the pyramid level `level` (cells `2^level` fine cells wide): the
-    /// largest log-odds of its block, so walls survive at coarse levels. Signed coordinates;
-    /// anything outside the map is unknown.
+    /// The log-odds of the four cells (i, j), (i+1, j), (i, j+1), (i+1, j+1) of pyramid level
+    /// `level` (cells `2^level` fine cells wide, each the largest log-odds of its block, so walls
+    /// survive at coarse levels). Signed coordinates; anything outside the map is unknown (0).
     #[inline]
-    fn level_probability(&self, level: u32, cx: i32, cy: i32) -> f32 {
-        if cx < 0 || cy < 0 {
-            return 0.5;
-        }
-        if level == 0 {
-            return self.probability(cx as u32, cy as u32);
-        }
-        let side = 1u32 << level;
-        let x0 = (cx as u32).saturating_mul(side);
-        let y0 = (cy as u32).saturating_mul(side);
-        let mut best = i8::MIN;
-        let mut any_known = false;
-        for dy in 0..side {
-            for dx in 0..side {
-                let l = self.log_odds(x0.saturating_add(dx), y0.saturating_add(dy));
-                if l != 0 {
-                    any_known = true;
-                }
-                if l > best {
-                    best = l;
-                }
-            }
-        }
-        if any_known {
-            self.lut.probability(best)
-        } else {
-            0.5
+    fn quad(&self, level: u32, i: i32, j: i32) -> [i8; 4] {
+        match level {
+            0 => self.quad_of::<1>(i, j),
+            1 => self.quad_of::<2>(i, j),
+            2 => self.quad_of::<4>(i, j),
+            _ => self.quad_of::<8>(i, j),
         }
     }
 
+    /// [`GridReader::quad`] for blocks of `SIDE × SIDE` fine cells. When the whole
+    /// `2·SIDE`-square lies in one tile (the common case), the tile is looked up once.
+    #[inline(always)]
+    fn quad_of<const SIDE: i32>(&self, i: i32, j: i32) -> [i8; 4] {
+        // Fine coordinates of the lower-left cell; |i|, |j| ≤ 2²⁰ + 1 and SIDE ≤ 8, so these
+        // stay far inside i32.
+        let fx = i.saturating_mul(SIDE);
+        let fy = j.saturating_mul(SIDE);
+        let mask = TILE_MASK as i32;
+        let span = SIDE.saturating_mul(2);
+        let mut out = [i8::MIN; 4];
+        if fx >= 0
+            && fy >= 0
+            && (fx & mask).wrapping_add(span) <= TILE_SIDE as i32
+            && (fy & mask).wrapping_add(span) <= TILE_SIDE as i32
+        {
+            let tile = self
+                .layout
+                .tile_index(fx as u32, fy as u32)
+                .and_then(|t| self.table.get(t))
+                .and_then(|&r| self.arena.tile_data(r));
+            let Some(tile) = tile else {
+                return [0; 4];
+            };
+            let base = in_tile_offset(fx as u32, fy as u32);
+            for (q, o) in out.iter_mut().enumerate() {
+                let qx = (q & 1).wrapping_mul(SIDE as usize);
+                let qy = (q >> 1).wrapping_mul(SIDE as usize);
+                for dy in 0..SIDE as usize {
+                    let row = base
+                        .wrapping_add((qy.wrapping_add(dy)) << TILE_SHIFT)
+                        .wrapping_add(qx);
+                    for dx in 0..SIDE as usize {
+                        let v = tile.get(row.wrapping_add(dx)).copied().unwrap_or(0);
+                        *o = (*o).max(v);
+                    }
+                }
+            }
+            return out;
+        }
+        for (q, o) in out.iter_mut().enumerate() {
+            let bx = fx.saturating_add(((q & 1) as i32).wrapping_mul(SIDE));
+            let by = fy.saturating_add(((q >> 1) as i32).wrapping_mul(SIDE));
+            for dy in 0..SIDE {
+                for dx in 0..SIDE {
+                    let (x, y) = (bx.saturating_add(dx), by.saturating_add(dy));
+                    let v = if x < 0 || y < 0 {
+                        0
+                    } else {
+                        self.log_odds(x as u32, y as u32)
+                    };
+                    *o = (*o).max(v);
+                }
+            }
+        }
+        out
+    }
+
     /// Bilinear interpolation of the occupancy probability at a world point on pyramid level
-    /// `level`, with its gradient in world units (per metre): `(M, ∂M/∂x, ∂M/∂y, known)`, where
-    /// `known` is false when all four cells are unknown. This is the smooth map of Hector SLAM
-    /// that the scan matcher (Eq. 8) climbs.
+    /// `level` (0 to 3), with its gradient in world units (per metre): `(M, ∂M/∂x, ∂M/∂y,
+    /// known)`, where `known` is false when all four cells are unknown. This is the smooth map
+    /// of Hector SLAM that the scan matcher (Eq. 8) climbs.
+    #[inline]
     #[must_use]
     pub fn interpolate(&self, level: u32, p: [f32; 2]) -> (f32, f32, f32, bool) {
+        let level = level.min(3);
         let scale = (1u32 << level) as f32;
         let c = self.layout.to_cell_coords(p);
         // Cell centres sit at integer + ½.
         let u = c[0] / scale - 0.5;
         let v = c[1] / scale - 0.5;
-        if !(u.is_finite() && v.is_finite()) || u < -1.0 || v < -1.0 {
-            return (0.5, 0.0, 0.0, false);
-        }
-        let fu = libm::floorf(u);
-        let fv = libm::floorf(v);
         let limit = MAX_GRID_CELLS_PER_SIDE as f32;
-        if fu > limit || fv > limit {
+        // Also false for NaN.
+        if !(u >= -1.0 && v >= -1.0 && u < limit && v < limit) {
             return (0.5, 0.0, 0.0, false);
         }
-        let (i, j) = (fu as i32, fv as i32);
-        let (ax, ay) = (u - fu, v - fv);
-        let i1 = i.saturating_add(1);
-        let j1 = j.saturating_add(1);
-        let m00 = self.level_probability(level, i, j);
-        let m10 = self.level_probability(level, i1, j);
-        let m01 = self.level_probability(level, i, j1);
-        let m11 = self.level_probability(level, i1, j1);
-        let known = m00 != 0.5 || m10 != 0.5 || m01 != 0.5 || m11 != 0.5;
+        // floor for u ≥ −1 by truncation of u + 1 (non-negative), exact in range.
+        let i = ((u + 1.0) as i32).saturating_sub(1);
+        let j = ((v + 1.0) as i32).saturating_sub(1);
+        let ax = u - i as f32;
+        let ay = v - j as f32;
+        let q = self.quad(level, i, j);
+        let known = q.iter().any(|&l| l != 0);
+        let [m00, m10, m01, m11] = q.map(|l| self.lut.probability(l));
         let m = (1.0 - ay) * ((1.0 - ax) * m00 + ax * m10) + ay * ((1.0 - ax) * m01 + ax * m11);
         let du = (1.0 - ay) * (m10 - m00) + ay * (m11 - m01);
         let dv = (1.0 - ax) * (m01 - m00) + ax * (m11 - m10);
@@ -605,7 +639,7 @@ mod tests {
     extern crate std;
     use super::*;
     use crate::laser_scan::{BeamReading, ScanGeometry};
-    use crate::tile_arena::Tile;
+    use crate::tile_arena::UNKNOWN_TILE;
     use crate::time::Timestamp;
     use proptest::prelude::*;
     use std::vec;
@@ -649,7 +683,7 @@ mod tests {
             ranges in proptest::collection::vec(-1.0f32..40.0, 1..40),
         ) {
             let layout = GridLayout::new(0.1, [0.0, 0.0], 20.0, 20.0).unwrap();
-            let mut tiles = vec![Tile::UNKNOWN; 64];
+            let mut tiles = vec![UNKNOWN_TILE; 64];
             let mut refs = vec![0u32; 64];
             let mut free = vec![0u32; 64];
             let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
@@ -670,7 +704,7 @@ mod tests {
     #[test]
     fn a_wall_is_mapped_and_free_space_cleared() {
         let layout = GridLayout::new(0.05, [0.0, 0.0], 10.0, 10.0).unwrap();
-        let mut tiles = vec![Tile::UNKNOWN; 64];
+        let mut tiles = vec![UNKNOWN_TILE; 64];
         let mut refs = vec![0u32; 64];
         let mut free = vec![0u32; 64];
         let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
@@ -711,7 +745,7 @@ mod tests {
     #[test]
     fn out_of_map_scan_changes_nothing_and_names_extent() {
         let layout = GridLayout::new(0.05, [0.0, 0.0], 4.0, 4.0).unwrap();
-        let mut tiles = vec![Tile::UNKNOWN; 64];
+        let mut tiles = vec![UNKNOWN_TILE; 64];
         let mut refs = vec![0u32; 64];
         let mut free = vec![0u32; 64];
         let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();

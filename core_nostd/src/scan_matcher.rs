@@ -105,6 +105,8 @@ pub struct MatchResult {
     pub cost: f32,
     /// Accepted iterations over all levels.
     pub iterations: u32,
+    /// Objective evaluations over all levels (each is one pass over the beams).
+    pub evaluations: u32,
     /// Beams on known map at the mode (fine level).
     pub known_points: u32,
 }
@@ -222,12 +224,14 @@ impl Objective<'_, '_, '_> {
         }
         let mut x = *init;
         let mut iterations = 0u32;
+        let mut evaluations = 1u32;
         let levels = u32::from(p.levels.clamp(1, 4));
         let mut final_eval = start;
         for level in (0..levels).rev() {
             let mut cur = if level == 0 && iterations == 0 {
                 start
             } else {
+                evaluations = evaluations.saturating_add(1);
                 self.evaluate(level, &x, Some(prior))
             };
             let mut damping = 1e-3f32;
@@ -246,6 +250,7 @@ impl Objective<'_, '_, '_> {
                 }
                 let cand = Pose2::new(x.x + step.x, x.y + step.y, x.theta + step.z);
                 let e = self.evaluate(level, &cand, Some(prior));
+                evaluations = evaluations.saturating_add(1);
                 if e.cost.is_finite() && e.cost <= cur.cost {
                     x = cand;
                     cur = e;
@@ -276,6 +281,7 @@ impl Objective<'_, '_, '_> {
             pose: x,
             cost: final_eval.cost,
             iterations,
+            evaluations,
             known_points: final_eval.known,
         })
     }
@@ -318,7 +324,7 @@ mod tests {
     use super::*;
     use crate::laser_scan::{BeamReading, LaserScan, ScanGeometry};
     use crate::occupancy_grid::{GridLayout, GridUpdateParams, ProbabilityLut, integrate_scan};
-    use crate::tile_arena::{Tile, TileArena, TileRef};
+    use crate::tile_arena::{TileArena, TileRef, UNKNOWN_TILE};
     use crate::time::Timestamp;
     use std::vec;
     use std::vec::Vec;
@@ -388,7 +394,7 @@ mod tests {
     fn recovers_a_displaced_pose() {
         let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 6.0).unwrap();
         let n = 256;
-        let mut tiles = vec![Tile::UNKNOWN; n];
+        let mut tiles = vec![UNKNOWN_TILE; n];
         let mut refs = vec![0u32; n];
         let mut free = vec![0u32; n];
         let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
@@ -440,7 +446,7 @@ mod tests {
     #[test]
     fn empty_map_is_a_failure() {
         let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 6.0).unwrap();
-        let mut tiles = vec![Tile::UNKNOWN; 4];
+        let mut tiles = vec![UNKNOWN_TILE; 4];
         let mut refs = vec![0u32; 4];
         let mut free = vec![0u32; 4];
         let arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();

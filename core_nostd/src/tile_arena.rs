@@ -16,25 +16,12 @@ pub const TILE_CELLS: usize = TILE_SIDE * TILE_SIDE;
 pub const TILE_MASK: u32 = (1 << TILE_SHIFT) - 1;
 
 /// One square patch of an occupancy grid: `TILE_SIDE × TILE_SIDE` log-odds cells, row-major.
-/// Cell value 0 is "unknown" (probability ½).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Tile {
-    /// Log-odds of occupancy, scaled (see `occupancy_grid`).
-    pub cells: [i8; TILE_CELLS],
-}
+/// Cell value 0 is "unknown" (probability ½). A plain array, so a zero-filled buffer of tiles
+/// can come from lazily mapped zero pages.
+pub type Tile = [i8; TILE_CELLS];
 
-impl Tile {
-    /// A tile whose every cell is unknown.
-    pub const UNKNOWN: Tile = Tile {
-        cells: [0; TILE_CELLS],
-    };
-}
-
-impl Default for Tile {
-    fn default() -> Self {
-        Tile::UNKNOWN
-    }
-}
+/// A tile whose every cell is unknown.
+pub const UNKNOWN_TILE: Tile = [0; TILE_CELLS];
 
 /// Handle to a tile of a [`TileArena`]. [`TileRef::NONE`] stands for an all-unknown tile that
 /// has no storage.
@@ -158,6 +145,15 @@ impl<'a> TileArena<'a> {
         self.tiles.get(i)
     }
 
+    /// Read access to the storage of a handle without checking its reference count: for the
+    /// handles of a grid's table, which the filter keeps live (the hot path of map reads).
+    /// `None` for [`TileRef::NONE`] or an index past the end.
+    #[inline]
+    #[must_use]
+    pub fn tile_data(&self, r: TileRef) -> Option<&Tile> {
+        self.tiles.get(r.index()?)
+    }
+
     fn take_slot(&mut self) -> Result<usize, ArenaError> {
         let slot = if let Some(top) = self.free_len.checked_sub(1) {
             let s = self.free.get(top).copied().ok_or(ArenaError::BadStorage)? as usize;
@@ -185,7 +181,7 @@ impl<'a> TileArena<'a> {
     /// with reference count 1.
     pub fn alloc_copy_of(&mut self, src: TileRef) -> Result<TileRef, ArenaError> {
         let content = match src.index() {
-            None => Tile::UNKNOWN,
+            None => UNKNOWN_TILE,
             Some(i) => {
                 if self.refs.get(i).copied().unwrap_or(0) == 0 {
                     return Err(ArenaError::DanglingRef);
@@ -251,7 +247,7 @@ impl<'a> TileArena<'a> {
 
     /// Write access to the tile at a storage index returned by [`TileArena::make_unique`].
     pub fn cells_mut(&mut self, index: usize) -> Option<&mut [i8; TILE_CELLS]> {
-        self.tiles.get_mut(index).map(|t| &mut t.cells)
+        self.tiles.get_mut(index)
     }
 
     /// True when the type's invariant holds (O(bump)).
@@ -288,7 +284,7 @@ mod tests {
 
     #[test]
     fn full_and_empty() {
-        let mut t = vec![Tile::UNKNOWN; 2];
+        let mut t = vec![UNKNOWN_TILE; 2];
         let mut r = vec![0u32; 2];
         let mut f = vec![0u32; 2];
         let mut a = TileArena::new(&mut t, &mut r, &mut f).unwrap();
@@ -308,7 +304,7 @@ mod tests {
 
     #[test]
     fn copy_on_write() {
-        let mut t = vec![Tile::UNKNOWN; 4];
+        let mut t = vec![UNKNOWN_TILE; 4];
         let mut r = vec![0u32; 4];
         let mut f = vec![0u32; 4];
         let mut a = TileArena::new(&mut t, &mut r, &mut f).unwrap();
@@ -320,8 +316,8 @@ mod tests {
         let j = a.make_unique(&mut h2).unwrap();
         assert_ne!(h1, h2);
         a.cells_mut(j).unwrap()[5] = 9;
-        assert_eq!(a.tile(h1).unwrap().cells[5], 7);
-        assert_eq!(a.tile(h2).unwrap().cells[5], 9);
+        assert_eq!(a.tile(h1).unwrap()[5], 7);
+        assert_eq!(a.tile(h2).unwrap()[5], 9);
         assert!(a.is_valid());
     }
 
@@ -331,7 +327,7 @@ mod tests {
         #[test]
         fn arena_invariant_under_any_ops(ops in proptest::collection::vec((0u8..4, 0usize..16), 0..200)) {
             let cap = 8;
-            let mut t = vec![Tile::UNKNOWN; cap];
+            let mut t = vec![UNKNOWN_TILE; cap];
             let mut r = vec![0u32; cap];
             let mut f = vec![0u32; cap];
             let mut a = TileArena::new(&mut t, &mut r, &mut f).unwrap();

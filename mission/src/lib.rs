@@ -3,7 +3,13 @@
 pub mod atomic_file;
 pub mod carmen;
 pub mod eval;
+pub mod filter_memory;
+pub mod log_replay;
+pub mod map_command;
+pub mod map_output;
 pub mod pose2d;
 pub mod relations;
+pub mod run_stats;
+pub mod settings;
 pub mod timestamp;
 pub mod tum;

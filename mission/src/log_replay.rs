@@ -1,0 +1,422 @@
+//! Replays a CARMEN recording through contextSLAM (the `contextslam map` command): every
+//! laser reading, in file order, goes to the filter with the odometry pose of that reading.
+//!
+//! Outputs, as GMapping gives them: the final best particle's path at every reading (the
+//! particle's corrected pose at the last update composed with the odometry since), the causal
+//! estimate at every reading, and the best particle's map.
+
+use crate::carmen::{CarmenError, CarmenReader, LaserRecord, Record};
+use crate::filter_memory::FilterMemory;
+use crate::map_output::OccupancyImage;
+use crate::pose2d::Pose2d;
+use crate::settings::Settings;
+use crate::timestamp::Timestamp;
+use contextslam_core::config::ConfigError;
+use contextslam_core::{
+    BeamReading, ContextSlam, LaserScan, Outcome, Pose2, ScanGeometry, SlamError,
+};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Largest scan the replay accepts (a Hokuyo UTM-30LX has 1081 beams).
+pub const MAX_BEAMS: usize = 1081;
+
+/// Choices of one replay (all have defaults from the configuration file).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReplayOptions {
+    /// Overrides the configuration's particle count.
+    pub particles: Option<u16>,
+    /// The filter's seed.
+    pub seed: u64,
+    /// Overrides the linear update gate (m).
+    pub linear_update: Option<f32>,
+    /// Overrides the angular update gate (rad).
+    pub angular_update: Option<f32>,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+    /// Skip malformed log lines (counted) instead of stopping at the first.
+    pub skip_bad_lines: bool,
+}
+
+/// Why a replay stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// A log line could not be read.
+    #[error(transparent)]
+    Log(#[from] CarmenError),
+    /// The configuration with the command line's overrides is invalid.
+    #[error("configuration field `slam.{}` is out of range (after command-line overrides)", .0.field)]
+    Config(ConfigError),
+    /// A scan has more beams than the replay accepts.
+    #[error("{file}:{line}: laser reading has {beams} beams; at most {max} are supported")]
+    TooManyBeams {
+        /// The log.
+        file: String,
+        /// Its line.
+        line: usize,
+        /// Beams given.
+        beams: usize,
+        /// The limit.
+        max: usize,
+    },
+    /// The filter stopped.
+    #[error("{file}:{line}: the filter stopped: {message}")]
+    Filter {
+        /// The log.
+        file: String,
+        /// Line of the reading being processed.
+        line: usize,
+        /// What happened.
+        message: String,
+    },
+    /// The log holds no laser reading.
+    #[error("{0}: no laser readings (FLASER or ROBOTLASER1) in the log")]
+    NoReadings(String),
+}
+
+/// Where the filter's memory went.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct MemoryReport {
+    /// Bytes reserved for the filter at start (all of its memory, fixed).
+    pub filter_reserved_bytes: usize,
+    /// Bytes of it in use at the peak (tile and trajectory pools at their peaks).
+    pub filter_peak_used_bytes: usize,
+    /// Map tiles in use at the peak, of the configured capacity.
+    pub peak_tiles: usize,
+    /// Trajectory nodes in use at the peak.
+    pub peak_trajectory_nodes: usize,
+}
+
+/// Everything a replay produced.
+pub struct ReplayOutput {
+    /// The final best particle's path, one pose per laser reading.
+    pub trajectory: Vec<(Timestamp, Pose2d)>,
+    /// The causal estimate at each reading (best particle at the time, composed with odometry).
+    pub online: Vec<(Timestamp, Pose2d)>,
+    /// The best particle's map.
+    pub map: Option<OccupancyImage>,
+    /// Wall time of each filter update (s).
+    pub update_seconds: Vec<f64>,
+    /// Log time spanned by the readings: last − first in file order is misleading when
+    /// timestamps go backwards, so this is max − min (s).
+    pub log_seconds: f64,
+    /// Wall time of the replay loop (s).
+    pub wall_seconds: f64,
+    /// CPU time of the process during the loop (s).
+    pub cpu_seconds: f64,
+    /// Memory.
+    pub memory: MemoryReport,
+    /// The filter's counters.
+    pub filter_stats: contextslam_core::context_slam::FilterStats,
+    /// Malformed lines skipped (with `skip_bad_lines`).
+    pub skipped_lines: usize,
+    /// The first skipped line's error, if any.
+    pub first_skipped: Option<String>,
+    /// The configuration used (after overrides).
+    pub settings: Settings,
+}
+
+/// Per reading: its time, the update it follows, and the odometry since that update's anchor.
+struct ReadingMeta {
+    stamp: Timestamp,
+    update: u32,
+    since_update: Pose2d,
+}
+
+fn to_core(p: &Pose2d) -> Pose2 {
+    Pose2::new(p.x as f32, p.y as f32, p.theta as f32)
+}
+
+fn from_core(p: &Pose2) -> Pose2d {
+    Pose2d::new(f64::from(p.x), f64::from(p.y), f64::from(p.theta))
+}
+
+/// Builds the core's scan from a CARMEN reading: readings at or beyond the laser's maximum
+/// range are "no return" (CARMEN's convention), the rest are ranges the core validates.
+fn build_scan(
+    rec: &LaserRecord,
+    settings: &Settings,
+    readings: &mut Vec<BeamReading>,
+    file: &str,
+) -> Result<Box<LaserScan<MAX_BEAMS>>, ReplayError> {
+    if rec.ranges.len() > MAX_BEAMS || rec.ranges.len() > usize::from(settings.slam.capacity.beams)
+    {
+        return Err(ReplayError::TooManyBeams {
+            file: file.to_string(),
+            line: rec.line,
+            beams: rec.ranges.len(),
+            max: MAX_BEAMS.min(usize::from(settings.slam.capacity.beams)),
+        });
+    }
+    let max_range = rec.max_range.unwrap_or(settings.carmen.flaser_max_range_m);
+    readings.clear();
+    readings.extend(rec.ranges.iter().map(|&r| {
+        if r >= max_range {
+            BeamReading::NoReturn
+        } else {
+            BeamReading::Range(r)
+        }
+    }));
+    let geometry = ScanGeometry {
+        angle_min: rec.angle_min,
+        angle_increment: rec.angle_increment,
+        min_range: settings.carmen.min_range_m,
+        max_range,
+        sensor_pose: to_core(&rec.laser_offset),
+    };
+    LaserScan::new(
+        contextslam_core::Timestamp(rec.ipc_timestamp.0),
+        geometry,
+        readings,
+        None,
+    )
+    .map(Box::new)
+    .map_err(|e| ReplayError::Filter {
+        file: file.to_string(),
+        line: rec.line,
+        message: format!("bad scan geometry: {e:?}"),
+    })
+}
+
+/// Describes a filter error for a person.
+#[must_use]
+pub fn describe(e: &SlamError) -> String {
+    use contextslam_core::occupancy_grid::GridError;
+    use contextslam_core::tile_arena::ArenaError;
+    match e {
+        SlamError::Map(GridError::OutOfBounds {
+            needed_min,
+            needed_max,
+            map_min,
+            map_max,
+        }) => format!(
+            "a beam reaches outside the map: the map spans x {:.1}..{:.1}, y {:.1}..{:.1} m but needs at least x {:.1}..{:.1}, y {:.1}..{:.1} m; raise slam.grid.width_m / height_m",
+            map_min[0],
+            map_max[0],
+            map_min[1],
+            map_max[1],
+            needed_min[0].min(map_min[0]),
+            needed_max[0].max(map_max[0]),
+            needed_min[1].min(map_min[1]),
+            needed_max[1].max(map_max[1]),
+        ),
+        SlamError::Map(GridError::Arena(ArenaError::Full { capacity })) => format!(
+            "the map needs more than its {capacity} tiles ({} MiB); raise slam.capacity.map_tiles",
+            capacity / 1024
+        ),
+        SlamError::Trajectory(contextslam_core::ancestry::AncestryError::Full { capacity }) => {
+            format!(
+                "the trajectory store needs more than its {capacity} nodes; raise slam.capacity.trajectory_nodes"
+            )
+        }
+        other => format!("{other:?}"),
+    }
+}
+
+fn cpu_now() -> f64 {
+    cpu_time::ProcessTime::try_now()
+        .map(|t| t.as_duration().as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// Replays the CARMEN log at `path`.
+pub fn replay_carmen(
+    path: &Path,
+    settings: &Settings,
+    options: &ReplayOptions,
+) -> Result<ReplayOutput, ReplayError> {
+    let file = path.display().to_string();
+    let mut settings = *settings;
+    if let Some(n) = options.particles {
+        settings.slam.particles = n;
+    }
+    if let Some(l) = options.linear_update {
+        settings.slam.update.linear_m = l;
+    }
+    if let Some(a) = options.angular_update {
+        settings.slam.update.angular_rad = a;
+    }
+    settings.slam.validate().map_err(ReplayError::Config)?;
+    let reader = CarmenReader::open(path)?;
+    let file_len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let bar = if options.progress {
+        let b = indicatif::ProgressBar::new(file_len);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} mapping {msg} [{bar:40}] {percent}% {elapsed_precise} eta {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b.set_message(
+            path.file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+
+    let mut memory = FilterMemory::for_config(&settings.slam).map_err(ReplayError::Config)?;
+    let reserved = memory.reserved_bytes();
+    let mut filter: Option<ContextSlam<'_>> = None;
+    let mut buffers = Some(memory.buffers());
+    let mut readings = Vec::with_capacity(MAX_BEAMS);
+    let mut metas: Vec<ReadingMeta> = Vec::new();
+    let mut online = Vec::new();
+    let mut update_seconds = Vec::new();
+    let mut anchor = Pose2d::IDENTITY;
+    let mut last_odom = Pose2d::IDENTITY;
+    let (mut t_min, mut t_max) = (i64::MAX, i64::MIN);
+    let mut skipped_lines = 0usize;
+    let mut first_skipped = None;
+    let wall0 = Instant::now();
+    let cpu0 = cpu_now();
+    let mut reader = reader;
+    let mut since_bar = 0u32;
+    while let Some(item) = reader.next() {
+        let rec = match item {
+            Ok(Record::Laser(l)) => l,
+            Ok(_) => continue,
+            Err(e) if options.skip_bad_lines => {
+                skipped_lines += 1;
+                first_skipped.get_or_insert_with(|| e.to_string());
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        since_bar += 1;
+        if since_bar >= 64 {
+            bar.set_position(reader.bytes_read());
+            since_bar = 0;
+        }
+        let scan = build_scan(&rec, &settings, &mut readings, &file)?;
+        let odo = rec.odometry;
+        let f = match filter.as_mut() {
+            Some(f) => f,
+            None => {
+                let start = to_core(&odo);
+                let b = buffers
+                    .take()
+                    .ok_or_else(|| ReplayError::NoReadings(file.clone()))?;
+                filter.insert(
+                    ContextSlam::new(settings.slam, b, start, options.seed).map_err(|e| {
+                        ReplayError::Filter {
+                            file: file.clone(),
+                            line: rec.line,
+                            message: describe(&e),
+                        }
+                    })?,
+                )
+            }
+        };
+        let t0 = Instant::now();
+        let outcome = f.process(&*scan, to_core(&odo), &[]);
+        let dt = t0.elapsed().as_secs_f64();
+        match outcome {
+            Ok(Outcome::Initialized) => anchor = odo,
+            Ok(Outcome::Updated { .. }) => {
+                anchor = odo;
+                update_seconds.push(dt);
+            }
+            Ok(Outcome::OdometryJump) => {
+                // As the filter does: keep the motion since the update, drop the jump.
+                let since = Pose2d::between(&anchor, &last_odom);
+                anchor = odo.compose(&since.inverse());
+            }
+            Ok(Outcome::Skipped) => {}
+            Err(SlamError::InvalidOdometry) => {
+                // Counted by the filter; the reading gets the pose of the last one.
+            }
+            Err(e) => {
+                return Err(ReplayError::Filter {
+                    file,
+                    line: rec.line,
+                    message: describe(&e),
+                });
+            }
+        }
+        last_odom = odo;
+        let update = f.stats().updates;
+        let since_update = Pose2d::between(&anchor, &odo);
+        let best = f.best_particle();
+        let best_pose = f
+            .particle(best)
+            .map(|p| from_core(&p.pose))
+            .unwrap_or_default();
+        online.push((rec.ipc_timestamp, best_pose.compose(&since_update)));
+        metas.push(ReadingMeta {
+            stamp: rec.ipc_timestamp,
+            update,
+            since_update,
+        });
+        t_min = t_min.min(rec.ipc_timestamp.0);
+        t_max = t_max.max(rec.ipc_timestamp.0);
+    }
+    bar.finish_and_clear();
+    let wall_seconds = wall0.elapsed().as_secs_f64();
+    let cpu_seconds = cpu_now() - cpu0;
+    let Some(f) = filter else {
+        return Err(ReplayError::NoReadings(file));
+    };
+
+    // The final best particle's path: its pose at every update, then every reading.
+    let best = f.best_particle();
+    let mut path: Vec<Option<Pose2d>> = vec![None; f.stats().updates as usize + 1];
+    f.walk_trajectory(best, |u, p| {
+        if let Some(slot) = path.get_mut(u as usize) {
+            *slot = Some(from_core(&p));
+        }
+    });
+    let trajectory = metas
+        .iter()
+        .map(|m| {
+            let at_update = path
+                .get(m.update as usize)
+                .copied()
+                .flatten()
+                .unwrap_or_default();
+            (m.stamp, at_update.compose(&m.since_update))
+        })
+        .collect();
+    let map = f.grid(best).and_then(|g| OccupancyImage::from_grid(&g, 10));
+    let (_, peak_tiles) = f.tiles_in_use();
+    let (_, peak_nodes) = f.trajectory_nodes_in_use();
+    let filter_stats = *f.stats();
+    drop(f);
+    let memory_report = MemoryReport {
+        filter_reserved_bytes: reserved,
+        filter_peak_used_bytes: memory.used_bytes(peak_tiles, peak_nodes),
+        peak_tiles,
+        peak_trajectory_nodes: peak_nodes,
+    };
+    Ok(ReplayOutput {
+        trajectory,
+        online,
+        map,
+        update_seconds,
+        log_seconds: if t_max >= t_min {
+            (t_max - t_min) as f64 * 1e-6
+        } else {
+            0.0
+        },
+        wall_seconds,
+        cpu_seconds,
+        memory: memory_report,
+        filter_stats,
+        skipped_lines,
+        first_skipped,
+        settings,
+    })
+}
+
+/// The default output directory for a log: `out/<log stem>`.
+#[must_use]
+pub fn default_out_dir(log: &Path) -> PathBuf {
+    let stem = log
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "map".into());
+    PathBuf::from("out").join(stem)
+}
