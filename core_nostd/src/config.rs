@@ -2,7 +2,9 @@
 //! a committed file by the std side.
 
 use crate::motion_model::MotionNoise;
-use crate::occupancy_grid::{GridLayout, GridUpdateParams, LOG_ODDS_UNIT};
+use crate::occupancy_grid::{
+    GridError, GridUpdateParams, LOG_ODDS_UNIT, MAX_LEVELS, PyramidLayout,
+};
 use crate::proposal::ProposalParams;
 use crate::scan_matcher::MatcherParams;
 
@@ -23,8 +25,11 @@ pub struct UpdatePolicy {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct GridConfig {
-    /// Cell side (m).
+    /// Cell side of the finest level (m).
     pub resolution_m: f32,
+    /// Levels of the map pyramid (1 to 4); each doubles the cell. The scan matcher starts on
+    /// the coarsest, so more levels widen its reach.
+    pub levels: u8,
     /// Extent along x, centred on the start pose (m).
     pub width_m: f32,
     /// Extent along y, centred on the start pose (m).
@@ -91,6 +96,12 @@ pub struct SlamConfig {
     pub particles: u16,
     /// Resample when `N_eff < resample_threshold · N` (`T` of Algorithm 1).
     pub resample_threshold: f32,
+    /// Exponent `τ ∈ (0, 1]` of the weight update, `W_t = W_{t−1} · n_μ^τ` (Eq. 10 is τ = 1).
+    /// Consecutive scans overlap almost entirely, so their likelihoods are far from
+    /// independent; counting each at full weight collapses the particle set within a few
+    /// updates. τ discounts that double counting (GMapping's likelihood gain plays the same
+    /// role).
+    pub weight_temperature: f32,
     /// When to update.
     pub update: UpdatePolicy,
     /// The grid.
@@ -159,6 +170,12 @@ impl SlamConfig {
             self.resample_threshold.is_finite() && (0.0..=1.0).contains(&self.resample_threshold),
             "resample_threshold",
         )?;
+        check(
+            self.weight_temperature.is_finite()
+                && self.weight_temperature > 0.0
+                && self.weight_temperature <= 1.0,
+            "weight_temperature",
+        )?;
         check(finite_nonneg(self.update.linear_m), "update.linear_m")?;
         check(finite_nonneg(self.update.angular_rad), "update.angular_rad")?;
         let g = &self.grid;
@@ -166,9 +183,10 @@ impl SlamConfig {
         check(finite_pos(g.width_m), "grid.width_m")?;
         check(finite_pos(g.height_m), "grid.height_m")?;
         check(
-            GridLayout::new(g.resolution_m, [0.0, 0.0], g.width_m, g.height_m).is_ok(),
-            "grid.width_m",
+            (1..=MAX_LEVELS).contains(&usize::from(g.levels)),
+            "grid.levels",
         )?;
+        check(self.pyramid([0.0, 0.0]).is_ok(), "grid.width_m")?;
         check(
             finite_pos(g.hit_log_odds) && g.hit_log_odds / LOG_ODDS_UNIT >= 1.0,
             "grid.hit_log_odds",
@@ -238,16 +256,22 @@ impl SlamConfig {
         }
     }
 
+    /// The map pyramid's layouts, centred on `center`.
+    pub fn pyramid(&self, center: [f32; 2]) -> Result<PyramidLayout, GridError> {
+        let g = &self.grid;
+        PyramidLayout::new(
+            g.resolution_m,
+            center,
+            g.width_m,
+            g.height_m,
+            usize::from(g.levels),
+        )
+    }
+
     /// The buffer lengths this configuration needs.
     pub fn buffer_sizes(&self) -> Result<BufferSizes, ConfigError> {
         self.validate()?;
-        let layout = GridLayout::new(
-            self.grid.resolution_m,
-            [0.0, 0.0],
-            self.grid.width_m,
-            self.grid.height_m,
-        )
-        .map_err(|_| ConfigError {
+        let layout = self.pyramid([0.0, 0.0]).map_err(|_| ConfigError {
             field: "grid.width_m",
         })?;
         let slots = usize::from(self.particles).saturating_mul(2);

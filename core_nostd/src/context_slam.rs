@@ -26,12 +26,13 @@ use crate::geometry::Pose2;
 use crate::laser_scan::{BeamClass, LaserScan};
 use crate::motion_model::MotionNoise;
 use crate::occupancy_grid::{
-    GridError, GridLayout, GridReader, GridUpdateParams, ProbabilityLut, integrate_scan,
+    GridError, GridLayout, GridReader, GridUpdateParams, ProbabilityLut, PyramidLayout,
+    integrate_scan_pyramid, pyramid_readers,
 };
-use crate::proposal::{GaussianProposal, MAX_PROPOSAL_SAMPLES, sample_offsets};
+use crate::proposal::{GaussianProposal, MAX_PROPOSAL_SAMPLES, SampleRegion, sample_offsets};
 use crate::resampling::low_variance;
 use crate::rng::SlamRng;
-use crate::scan_matcher::{MatchPoint, MotionPrior, Objective, TextTerm};
+use crate::scan_matcher::{MatchFailure, MatchPoint, MotionPrior, Objective, TextTerm};
 use crate::tile_arena::{ArenaError, Tile, TileArena, TileRef};
 use crate::weights::normalize;
 
@@ -152,8 +153,16 @@ pub struct FilterStats {
     pub matcher_evaluations: u64,
     /// Likelihood evaluations of proposal samples (one pass over the beams each).
     pub sample_evaluations: u64,
+    /// Sum over proposals of the standard deviation of `Σ_t` in x (m), for its mean.
+    pub proposal_sigma_x_sum: f64,
+    /// Sum over proposals of the standard deviation of `Σ_t` in θ (rad).
+    pub proposal_sigma_theta_sum: f64,
     /// Particle updates whose mode search failed (motion-model fall-back).
     pub match_failures: u64,
+    /// … of which: too few beams on known map.
+    pub match_failures_overlap: u64,
+    /// … of which: the mode was further from `x_t⁺` than allowed.
+    pub match_failures_too_far: u64,
     /// Particle updates whose proposal could not be fitted (motion-model fall-back).
     pub proposal_failures: u64,
     /// Log-weights found non-finite at normalisation (weight 0).
@@ -208,7 +217,7 @@ struct PreparedText {
 pub struct ContextSlam<'a> {
     config: SlamConfig,
     grid_params: GridUpdateParams,
-    layout: Option<GridLayout>,
+    layout: Option<PyramidLayout>,
     lut: ProbabilityLut,
     arena: TileArena<'a>,
     tables: &'a mut [TileRef],
@@ -334,10 +343,10 @@ impl<'a> ContextSlam<'a> {
         self.last_n_eff
     }
 
-    /// The grid layout, once the first reading has started the map.
+    /// The finest grid's layout, once the first reading has started the map.
     #[must_use]
     pub fn layout(&self) -> Option<&GridLayout> {
-        self.layout.as_ref()
+        self.layout.as_ref().and_then(|p| p.layout(0))
     }
 
     /// Map tiles in use now, and at most so far.
@@ -404,15 +413,18 @@ impl<'a> ContextSlam<'a> {
         start..start.saturating_add(self.landmarks_per_particle)
     }
 
-    /// A read-only view of particle `k`'s grid (once the map has started).
+    /// A read-only view of particle `k`'s finest grid (once the map has started).
     #[must_use]
     pub fn grid(&self, k: usize) -> Option<GridReader<'_, 'a>> {
-        let layout = self.layout.as_ref()?;
+        let pyramid = self.layout.as_ref()?;
         if k >= self.n {
             return None;
         }
         let table = self.tables.get(self.table_range(self.slot(k)))?;
-        Some(GridReader::new(layout, &self.arena, table, &self.lut))
+        pyramid_readers(pyramid, &self.arena, table, &self.lut)
+            .into_iter()
+            .next()
+            .flatten()
     }
 
     /// Particle `k`'s landmarks.
@@ -517,20 +529,16 @@ impl<'a> ContextSlam<'a> {
     /// Starts every particle at the initial pose with a map of the first scan (integrated once
     /// and shared by all particles' tables).
     fn initialize<const N: usize>(&mut self, scan: &LaserScan<N>) -> Result<(), SlamError> {
-        let g = &self.config.grid;
-        let layout = GridLayout::new(
-            g.resolution_m,
-            [self.initial_pose.x, self.initial_pose.y],
-            g.width_m,
-            g.height_m,
-        )?;
+        let layout = self
+            .config
+            .pyramid([self.initial_pose.x, self.initial_pose.y])?;
         self.count_beams(scan);
         let first = self.table_range(0);
         let table0 = self
             .tables
             .get_mut(first.clone())
             .ok_or(SlamError::BufferSize("tile_tables"))?;
-        integrate_scan(
+        integrate_scan_pyramid(
             &layout,
             &mut self.arena,
             table0,
@@ -702,7 +710,7 @@ impl<'a> ContextSlam<'a> {
     fn update_particle<const N: usize>(
         &mut self,
         k: usize,
-        layout: &GridLayout,
+        layout: &PyramidLayout,
         scan: &LaserScan<N>,
         u: &Pose2,
         n_points: usize,
@@ -773,7 +781,7 @@ impl<'a> ContextSlam<'a> {
                 .get(self.table_range(slot))
                 .ok_or(SlamError::BufferSize("tile_tables"))?;
             let objective = Objective {
-                grid: GridReader::new(layout, &self.arena, table, &self.lut),
+                grids: pyramid_readers(layout, &self.arena, table, &self.lut),
                 points: self.points.get(..n_points).unwrap_or(&[]),
                 texts: terms.get(..n_terms).unwrap_or(&[]),
                 params: &self.config.matcher,
@@ -781,6 +789,8 @@ impl<'a> ContextSlam<'a> {
             let prior = MotionPrior {
                 mean: x_plus,
                 information: MotionNoise::world_information(&x_plus, sigmas),
+                sigma_xy: sigmas[0].max(sigmas[1]),
+                sigma_theta: sigmas[2],
             };
             let fitted = match objective.find_mode(&x_plus, &prior) {
                 Ok(mode) => {
@@ -788,7 +798,17 @@ impl<'a> ContextSlam<'a> {
                         .stats
                         .matcher_evaluations
                         .saturating_add(u64::from(mode.evaluations));
-                    let ns = sample_offsets(&self.config.proposal, &mut self.rng, &mut offsets);
+                    let region = SampleRegion::from_hessian(&mode.hessian, &self.config.proposal)
+                        .unwrap_or_else(|| {
+                            let p = &self.config.proposal;
+                            SampleRegion::fixed(
+                                p.min_sigma_xy * p.delta_sigmas,
+                                p.min_sigma_theta * p.delta_sigmas,
+                                p,
+                            )
+                        });
+                    let ns =
+                        sample_offsets(&self.config.proposal, &region, &mut self.rng, &mut offsets);
                     self.stats.sample_evaluations =
                         self.stats.sample_evaluations.saturating_add(ns as u64);
                     for (o, ll) in offsets.iter().zip(sample_ll.iter_mut()).take(ns) {
@@ -804,6 +824,7 @@ impl<'a> ContextSlam<'a> {
                         &mode.pose,
                         offsets.get(..ns).unwrap_or(&[]),
                         sample_ll.get(..ns).unwrap_or(&[]),
+                        region.log_volume,
                         &self.config.proposal,
                     );
                     if g.is_none() {
@@ -812,13 +833,28 @@ impl<'a> ContextSlam<'a> {
                     }
                     g
                 }
-                Err(_) => {
-                    self.stats.match_failures = self.stats.match_failures.saturating_add(1);
+                Err(e) => {
+                    let s = &mut self.stats;
+                    s.match_failures = s.match_failures.saturating_add(1);
+                    match e {
+                        MatchFailure::NotEnoughOverlap => {
+                            s.match_failures_overlap = s.match_failures_overlap.saturating_add(1);
+                        }
+                        MatchFailure::TooFar => {
+                            s.match_failures_too_far = s.match_failures_too_far.saturating_add(1);
+                        }
+                        MatchFailure::NotFinite => {}
+                    }
                     None
                 }
             };
             match fitted {
-                Some(g) => (g.draw(&mut self.rng), g.log_normalizer),
+                Some(g) => {
+                    let s = &mut self.stats;
+                    s.proposal_sigma_x_sum += f64::from(libm::sqrtf(g.covariance.m11));
+                    s.proposal_sigma_theta_sum += f64::from(libm::sqrtf(g.covariance.m33));
+                    (g.draw(&mut self.rng), g.log_normalizer)
+                }
                 None => {
                     let x = motion.sample(&x_prev, u, &mut self.rng);
                     let (lz, lo) = objective.log_likelihood(&x);
@@ -833,7 +869,7 @@ impl<'a> ContextSlam<'a> {
             .tables
             .get_mut(range)
             .ok_or(SlamError::BufferSize("tile_tables"))?;
-        integrate_scan(
+        integrate_scan_pyramid(
             layout,
             &mut self.arena,
             table,
@@ -881,7 +917,7 @@ impl<'a> ContextSlam<'a> {
             };
         }
         if let Some(lw) = self.log_weights.get_mut(k) {
-            *lw += log_weight_gain;
+            *lw += self.config.weight_temperature * log_weight_gain;
         }
         Ok(())
     }

@@ -60,4 +60,6 @@ pub use config::SlamConfig;
 pub use context_slam::{ContextSlam, FilterBuffers, Outcome, SlamError};
 pub use geometry::Pose2;
 pub use laser_scan::{BeamReading, LaserScan, ScanGeometry};
+/// nalgebra, whose fixed-size types appear in this crate's API.
+pub use nalgebra;
 pub use time::Timestamp;

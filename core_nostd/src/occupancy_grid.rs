@@ -7,7 +7,7 @@
 
 use crate::geometry::Pose2;
 use crate::laser_scan::{BeamClass, LaserScan};
-use crate::tile_arena::{ArenaError, TILE_MASK, TILE_SHIFT, TILE_SIDE, TileArena, TileRef};
+use crate::tile_arena::{ArenaError, TILE_MASK, TILE_SHIFT, TILE_SIDE, Tile, TileArena, TileRef};
 
 /// Real log-odds per unit of the stored `i8` (so ±127 is ±6.35, probability 0.0017 / 0.9983).
 pub const LOG_ODDS_UNIT: f32 = 0.05;
@@ -209,11 +209,115 @@ impl GridLayout {
     }
 }
 
+/// Most levels a map pyramid may have.
+pub const MAX_LEVELS: usize = 4;
+
+/// The layouts of one particle's map pyramid, as Hector SLAM keeps it: level `L` is a full
+/// occupancy grid of cells `2^L` times the finest, integrated from the same scans, so a coarse
+/// read costs what a fine one does. A particle's tile table holds the levels one after another.
+///
+/// Invariant: `1 ≤ levels ≤ MAX_LEVELS`, every used layout valid, `offsets` the running sums
+/// of the levels' tile counts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PyramidLayout {
+    levels: usize,
+    layouts: [GridLayout; MAX_LEVELS],
+    offsets: [usize; MAX_LEVELS + 1],
+}
+
+impl PyramidLayout {
+    /// A pyramid of `levels` grids of at least `width_m × height_m` around `center`, the finest
+    /// at `resolution`.
+    pub fn new(
+        resolution: f32,
+        center: [f32; 2],
+        width_m: f32,
+        height_m: f32,
+        levels: usize,
+    ) -> Result<Self, GridError> {
+        if !(1..=MAX_LEVELS).contains(&levels) {
+            return Err(GridError::BadLayout);
+        }
+        let finest = GridLayout::new(resolution, center, width_m, height_m)?;
+        let mut layouts = [finest; MAX_LEVELS];
+        let mut offsets = [0usize; MAX_LEVELS + 1];
+        let mut scale = 1.0f32;
+        for l in 0..levels {
+            let layout = GridLayout::new(resolution * scale, center, width_m, height_m)?;
+            if let Some(slot) = layouts.get_mut(l) {
+                *slot = layout;
+            }
+            let prev = offsets.get(l).copied().unwrap_or(0);
+            if let Some(next) = offsets.get_mut(l.saturating_add(1)) {
+                *next = prev.saturating_add(layout.tile_count());
+            }
+            scale *= 2.0;
+        }
+        Ok(PyramidLayout {
+            levels,
+            layouts,
+            offsets,
+        })
+    }
+
+    /// Number of levels.
+    #[must_use]
+    pub fn levels(&self) -> usize {
+        self.levels
+    }
+
+    /// The layout of a level (0 is the finest).
+    #[must_use]
+    pub fn layout(&self, level: usize) -> Option<&GridLayout> {
+        if level < self.levels {
+            self.layouts.get(level)
+        } else {
+            None
+        }
+    }
+
+    /// Length of a particle's tile table (all levels).
+    #[must_use]
+    pub fn tile_count(&self) -> usize {
+        self.offsets.get(self.levels).copied().unwrap_or(0)
+    }
+
+    /// The part of a particle's table that holds `level`.
+    #[must_use]
+    pub fn level_range(&self, level: usize) -> core::ops::Range<usize> {
+        let a = self.offsets.get(level).copied().unwrap_or(0);
+        let b = self
+            .offsets
+            .get(level.saturating_add(1))
+            .copied()
+            .unwrap_or(a);
+        a..b
+    }
+
+    /// True when the type's invariant holds.
+    #[must_use]
+    pub fn is_valid(&self) -> bool {
+        (1..=MAX_LEVELS).contains(&self.levels)
+            && (0..self.levels).all(|l| {
+                let r = self.level_range(l);
+                self.layouts.get(l).is_some_and(|g| {
+                    g.is_valid() && r.end.saturating_sub(r.start) == g.tile_count()
+                })
+            })
+    }
+}
+
 /// Index of cell (cx, cy) inside its tile.
 #[inline]
 fn in_tile_offset(cx: u32, cy: u32) -> usize {
     (((cy & TILE_MASK) << TILE_SHIFT) | (cx & TILE_MASK)) as usize
 }
+
+/// The probability the scan matcher gives an unknown cell. Not ½: at the edge of the known map
+/// that would make unknown space look more occupied than known free space, and pull the beams
+/// that reach the edge outwards — a bias that grows with every update along a corridor.
+/// Unknown reads as free, as Cartographer's probability grid does; only observed walls attract.
+pub const UNKNOWN_MATCH_PROBABILITY: f32 = 0.0067;
 
 /// Occupancy probability for every stored log-odds value: `1 / (1 + exp(−l · unit))`.
 ///
@@ -237,6 +341,9 @@ impl ProbabilityLut {
         for (k, v) in p.iter_mut().enumerate() {
             let l = (k as f32 - 128.0) * LOG_ODDS_UNIT;
             *v = 1.0 / (1.0 + libm::expf(-l));
+        }
+        if let Some(u) = p.get_mut(128) {
+            *u = UNKNOWN_MATCH_PROBABILITY;
         }
         ProbabilityLut { p }
     }
@@ -303,109 +410,218 @@ impl<'g, 'a> GridReader<'g, 'a> {
         self.lut.probability(self.log_odds(cx, cy))
     }
 
-    /// The log-odds of the four cells (i, j), (i+1, j), (i, j+1), (i+1, j+1) of pyramid level
-    /// `level` (cells `2^level` fine cells wide, each the largest log-odds of its block, so walls
-    /// survive at coarse levels). Signed coordinates; anything outside the map is unknown (0).
-    #[inline]
-    fn quad(&self, level: u32, i: i32, j: i32) -> [i8; 4] {
-        match level {
-            0 => self.quad_of::<1>(i, j),
-            1 => self.quad_of::<2>(i, j),
-            2 => self.quad_of::<4>(i, j),
-            _ => self.quad_of::<8>(i, j),
-        }
-    }
-
-    /// [`GridReader::quad`] for blocks of `SIDE × SIDE` fine cells. When the whole
-    /// `2·SIDE`-square lies in one tile (the common case), the tile is looked up once.
+    /// The log-odds of the four cells (i, j), (i+1, j), (i, j+1), (i+1, j+1); unknown (0) outside
+    /// the map. One tile lookup when the four share a tile (31 times in 32).
     #[inline(always)]
-    fn quad_of<const SIDE: i32>(&self, i: i32, j: i32) -> [i8; 4] {
-        // Fine coordinates of the lower-left cell; |i|, |j| ≤ 2²⁰ + 1 and SIDE ≤ 8, so these
-        // stay far inside i32.
-        let fx = i.saturating_mul(SIDE);
-        let fy = j.saturating_mul(SIDE);
+    fn quad(&self, i: i32, j: i32) -> [i8; 4] {
         let mask = TILE_MASK as i32;
-        let span = SIDE.saturating_mul(2);
-        let mut out = [i8::MIN; 4];
-        if fx >= 0
-            && fy >= 0
-            && (fx & mask).wrapping_add(span) <= TILE_SIDE as i32
-            && (fy & mask).wrapping_add(span) <= TILE_SIDE as i32
-        {
+        if i >= 0 && j >= 0 && (i & mask) != mask && (j & mask) != mask {
             let tile = self
                 .layout
-                .tile_index(fx as u32, fy as u32)
+                .tile_index(i as u32, j as u32)
                 .and_then(|t| self.table.get(t))
                 .and_then(|&r| self.arena.tile_data(r));
             let Some(tile) = tile else {
                 return [0; 4];
             };
-            let base = in_tile_offset(fx as u32, fy as u32);
-            for (q, o) in out.iter_mut().enumerate() {
-                let qx = (q & 1).wrapping_mul(SIDE as usize);
-                let qy = (q >> 1).wrapping_mul(SIDE as usize);
-                for dy in 0..SIDE as usize {
-                    let row = base
-                        .wrapping_add((qy.wrapping_add(dy)) << TILE_SHIFT)
-                        .wrapping_add(qx);
-                    for dx in 0..SIDE as usize {
-                        let v = tile.get(row.wrapping_add(dx)).copied().unwrap_or(0);
-                        *o = (*o).max(v);
-                    }
+            let base = in_tile_offset(i as u32, j as u32);
+            let at = |o: usize| tile.get(base.wrapping_add(o)).copied().unwrap_or(0);
+            return [at(0), at(1), at(TILE_SIDE), at(TILE_SIDE + 1)];
+        }
+        let cell = |x: i32, y: i32| {
+            if x < 0 || y < 0 {
+                0
+            } else {
+                self.log_odds(x as u32, y as u32)
+            }
+        };
+        let (i1, j1) = (i.saturating_add(1), j.saturating_add(1));
+        [cell(i, j), cell(i1, j), cell(i, j1), cell(i1, j1)]
+    }
+
+    /// The log-odds of the 4 × 4 fine cells `(i − 1 … i + 2) × (j − 1 … j + 2)`, row-major from
+    /// the bottom; unknown (0) outside the map. One tile lookup when the block lies in one tile.
+    #[inline(always)]
+    fn block4(&self, i: i32, j: i32) -> [i8; 16] {
+        let x0 = i.saturating_sub(1);
+        let y0 = j.saturating_sub(1);
+        let mask = TILE_MASK as i32;
+        let mut out = [0i8; 16];
+        // mask − 3 = 28: the four cells x0 … x0 + 3 share a tile.
+        if x0 >= 0
+            && y0 >= 0
+            && (x0 & mask) <= mask.wrapping_sub(3)
+            && (y0 & mask) <= mask.wrapping_sub(3)
+        {
+            let tile = self
+                .layout
+                .tile_index(x0 as u32, y0 as u32)
+                .and_then(|t| self.table.get(t))
+                .and_then(|&r| self.arena.tile_data(r));
+            let Some(tile) = tile else {
+                return out;
+            };
+            let base = in_tile_offset(x0 as u32, y0 as u32);
+            for (r, row) in out.chunks_exact_mut(4).enumerate() {
+                let start = base.wrapping_add(r << TILE_SHIFT);
+                if let Some(src) = tile.get(start..start.wrapping_add(4)) {
+                    row.copy_from_slice(src);
                 }
             }
             return out;
         }
-        for (q, o) in out.iter_mut().enumerate() {
-            let bx = fx.saturating_add(((q & 1) as i32).wrapping_mul(SIDE));
-            let by = fy.saturating_add(((q >> 1) as i32).wrapping_mul(SIDE));
-            for dy in 0..SIDE {
-                for dx in 0..SIDE {
-                    let (x, y) = (bx.saturating_add(dx), by.saturating_add(dy));
-                    let v = if x < 0 || y < 0 {
-                        0
-                    } else {
-                        self.log_odds(x as u32, y as u32)
-                    };
-                    *o = (*o).max(v);
-                }
+        // The block straddles tiles (or the map's edge): look each tile up once.
+        let mut cached: (usize, Option<&Tile>) = (usize::MAX, None);
+        for (k, o) in out.iter_mut().enumerate() {
+            let x = x0.saturating_add((k & 3) as i32);
+            let y = y0.saturating_add((k >> 2) as i32);
+            if x < 0 || y < 0 {
+                continue;
+            }
+            let Some(t) = self.layout.tile_index(x as u32, y as u32) else {
+                continue;
+            };
+            if t != cached.0 {
+                let tile = self.table.get(t).and_then(|&r| self.arena.tile_data(r));
+                cached = (t, tile);
+            }
+            if let Some(tile) = cached.1 {
+                *o = tile
+                    .get(in_tile_offset(x as u32, y as u32))
+                    .copied()
+                    .unwrap_or(0);
             }
         }
         out
     }
 
-    /// Bilinear interpolation of the occupancy probability at a world point on pyramid level
-    /// `level` (0 to 3), with its gradient in world units (per metre): `(M, ∂M/∂x, ∂M/∂y,
-    /// known)`, where `known` is false when all four cells are unknown. This is the smooth map
-    /// of Hector SLAM that the scan matcher (Eq. 8) climbs.
+    /// The occupancy probability at a world point as a uniform cubic B-spline over the fine
+    /// cells, with its gradient per metre: `(M, ∂M/∂x, ∂M/∂y, known)`. Unlike bilinear
+    /// interpolation, whose maxima sit on cell centres, the spline's ridge follows the balance of
+    /// neighbouring cells, so a wall is located to a fraction of a cell; it is C², smooths the map
+    /// over about half a cell and never overshoots [0, 1]. `known` is false when the 4 × 4 support
+    /// is all unknown. This is the fine level of the scan matcher's map (Eq. 8).
     #[inline]
     #[must_use]
-    pub fn interpolate(&self, level: u32, p: [f32; 2]) -> (f32, f32, f32, bool) {
-        let level = level.min(3);
-        let scale = (1u32 << level) as f32;
+    pub fn spline(&self, p: [f32; 2]) -> (f32, f32, f32, bool) {
+        let c = self.layout.to_cell_coords(p);
+        let u = c[0] - 0.5;
+        let v = c[1] - 0.5;
+        let limit = MAX_GRID_CELLS_PER_SIDE as f32;
+        if !(u >= -1.0 && v >= -1.0 && u < limit && v < limit) {
+            return (UNKNOWN_MATCH_PROBABILITY, 0.0, 0.0, false);
+        }
+        let i = ((u + 1.0) as i32).saturating_sub(1);
+        let j = ((v + 1.0) as i32).saturating_sub(1);
+        let ([a0, a1, a2, a3], [da0, da1, da2, da3]) = bspline_weights(u - i as f32);
+        let ([b0, b1, b2, b3], [db0, db1, db2, db3]) = bspline_weights(v - j as f32);
+        let block = self.block4(i, j);
+        let known = block.iter().any(|&l| l != 0);
+        let [
+            p00,
+            p01,
+            p02,
+            p03,
+            p10,
+            p11,
+            p12,
+            p13,
+            p20,
+            p21,
+            p22,
+            p23,
+            p30,
+            p31,
+            p32,
+            p33,
+        ] = block.map(|l| self.lut.probability(l));
+        // Row sums of the x-weights (and their derivatives), then the y-weights.
+        let row = |q0: f32, q1: f32, q2: f32, q3: f32| {
+            (
+                a0 * q0 + a1 * q1 + a2 * q2 + a3 * q3,
+                da0 * q0 + da1 * q1 + da2 * q2 + da3 * q3,
+            )
+        };
+        let (r0, d0) = row(p00, p01, p02, p03);
+        let (r1, d1) = row(p10, p11, p12, p13);
+        let (r2, d2) = row(p20, p21, p22, p23);
+        let (r3, d3) = row(p30, p31, p32, p33);
+        let m = b0 * r0 + b1 * r1 + b2 * r2 + b3 * r3;
+        let du = b0 * d0 + b1 * d1 + b2 * d2 + b3 * d3;
+        let dv = db0 * r0 + db1 * r1 + db2 * r2 + db3 * r3;
+        let k = self.layout.inv_resolution;
+        (m, du * k, dv * k, known)
+    }
+
+    /// Bilinear interpolation of the occupancy probability at a world point, with its gradient
+    /// per metre: `(M, ∂M/∂x, ∂M/∂y, known)`, where `known` is false when all four cells are
+    /// unknown. The smooth map of Hector SLAM, used on the coarse levels of the pyramid.
+    #[inline]
+    #[must_use]
+    pub fn interpolate(&self, p: [f32; 2]) -> (f32, f32, f32, bool) {
         let c = self.layout.to_cell_coords(p);
         // Cell centres sit at integer + ½.
-        let u = c[0] / scale - 0.5;
-        let v = c[1] / scale - 0.5;
+        let u = c[0] - 0.5;
+        let v = c[1] - 0.5;
         let limit = MAX_GRID_CELLS_PER_SIDE as f32;
         // Also false for NaN.
         if !(u >= -1.0 && v >= -1.0 && u < limit && v < limit) {
-            return (0.5, 0.0, 0.0, false);
+            return (UNKNOWN_MATCH_PROBABILITY, 0.0, 0.0, false);
         }
         // floor for u ≥ −1 by truncation of u + 1 (non-negative), exact in range.
         let i = ((u + 1.0) as i32).saturating_sub(1);
         let j = ((v + 1.0) as i32).saturating_sub(1);
         let ax = u - i as f32;
         let ay = v - j as f32;
-        let q = self.quad(level, i, j);
+        let q = self.quad(i, j);
         let known = q.iter().any(|&l| l != 0);
         let [m00, m10, m01, m11] = q.map(|l| self.lut.probability(l));
         let m = (1.0 - ay) * ((1.0 - ax) * m00 + ax * m10) + ay * ((1.0 - ax) * m01 + ax * m11);
         let du = (1.0 - ay) * (m10 - m00) + ay * (m11 - m01);
         let dv = (1.0 - ax) * (m01 - m00) + ax * (m11 - m10);
-        let k = self.layout.inv_resolution / scale;
+        let k = self.layout.inv_resolution;
         (m, du * k, dv * k, known)
     }
+}
+
+/// Uniform cubic B-spline weights of the four nodes `−1, 0, 1, 2` at `t ∈ [0, 1)`, and their
+/// derivatives in `t`.
+#[inline(always)]
+fn bspline_weights(t: f32) -> ([f32; 4], [f32; 4]) {
+    const SIXTH: f32 = 1.0 / 6.0;
+    let t2 = t * t;
+    let t3 = t2 * t;
+    let s = 1.0 - t;
+    (
+        [
+            s * s * s * SIXTH,
+            (3.0 * t3 - 6.0 * t2 + 4.0) * SIXTH,
+            (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) * SIXTH,
+            t3 * SIXTH,
+        ],
+        [
+            -0.5 * s * s,
+            1.5 * t2 - 2.0 * t,
+            -1.5 * t2 + t + 0.5,
+            0.5 * t2,
+        ],
+    )
+}
+
+/// Read-only views of every level of a particle's pyramid (`table` holds all levels), finest
+/// first; `None` past the pyramid's levels.
+#[must_use]
+pub fn pyramid_readers<'g, 'a>(
+    pyramid: &'g PyramidLayout,
+    arena: &'g TileArena<'a>,
+    table: &'g [TileRef],
+    lut: &'g ProbabilityLut,
+) -> [Option<GridReader<'g, 'a>>; MAX_LEVELS] {
+    core::array::from_fn(|l| {
+        let layout = pyramid.layout(l)?;
+        let part = table.get(pyramid.level_range(l))?;
+        Some(GridReader::new(layout, arena, part, lut))
+    })
 }
 
 /// Parameters of the grid update, in stored log-odds units.
@@ -455,6 +671,8 @@ pub struct IntegrateStats {
 #[derive(Clone, Copy)]
 struct Ray {
     end: (u32, u32),
+    /// Where its free space ends (exclusive): the endpoint, or short of it at grazing incidence.
+    free_end: Option<(u32, u32)>,
     hit: bool,
     weight: f32,
 }
@@ -528,6 +746,48 @@ impl GridWriter<'_, '_> {
     }
 }
 
+/// Neighbouring endpoints further apart than this are not taken as one surface (m).
+const SURFACE_GAP: f32 = 1.0;
+/// The smallest sine of incidence used: the margin is at most `cell / MIN_INCIDENCE_SIN`.
+const MIN_INCIDENCE_SIN: f32 = 0.1;
+
+/// How far before its endpoint a hit beam stops marking free space: `cell / sin α`, with `α`
+/// the angle between the beam and the surface it hit (its tangent from the neighbouring
+/// endpoints). A beam that grazes a wall runs within one cell of it for `cell / sin α` before
+/// it ends; marking those cells free erodes the wall's near side, which moves the wall's
+/// ridge behind the true surface — by more the more grazing the view — and biases every later
+/// match (a corridor seen ahead looks wider than it is, and the heading drifts).
+fn grazing_margin<const N: usize>(
+    scan: &LaserScan<N>,
+    i: usize,
+    b: &crate::laser_scan::Beam,
+    cell: f32,
+) -> f32 {
+    let end = |bb: &crate::laser_scan::Beam| [bb.range * bb.dir[0], bb.range * bb.dir[1]];
+    let p = end(b);
+    let near = |j: Option<usize>| -> Option<[f32; 2]> {
+        let q = scan
+            .beam(j?)
+            .filter(|n| n.class == BeamClass::Hit)
+            .map(|n| end(&n))?;
+        (libm::hypotf(q[0] - p[0], q[1] - p[1]) < SURFACE_GAP).then_some(q)
+    };
+    let prev = near(i.checked_sub(1));
+    let next = near(i.checked_add(1));
+    let t = match (prev, next) {
+        (Some(a), Some(c)) => [c[0] - a[0], c[1] - a[1]],
+        (Some(a), None) => [p[0] - a[0], p[1] - a[1]],
+        (None, Some(c)) => [c[0] - p[0], c[1] - p[1]],
+        (None, None) => return cell,
+    };
+    let len = libm::hypotf(t[0], t[1]);
+    if len.is_nan() || len <= 1e-6 {
+        return cell;
+    }
+    let sin = libm::fabsf(b.dir[0] * t[1] - b.dir[1] * t[0]) / len;
+    cell / sin.max(MIN_INCIDENCE_SIN)
+}
+
 /// Scales a stored increment by a beam weight in [0, 1], rounding to nearest.
 #[inline]
 fn weighted(step: i8, weight: f32) -> i8 {
@@ -550,29 +810,72 @@ pub fn integrate_scan<const N: usize>(
     if table.len() != layout.tile_count() {
         return Err(GridError::BadTable);
     }
+    check_fits(layout, pose, scan, params)?;
+    apply_scan(layout, arena, table, pose, scan, params)
+}
+
+/// `integrateScan` on every level of a pyramid (`table` holds all levels). Every level is
+/// checked before any changes, so a scan that does not fit changes nothing.
+pub fn integrate_scan_pyramid<const N: usize>(
+    pyramid: &PyramidLayout,
+    arena: &mut TileArena<'_>,
+    table: &mut [TileRef],
+    pose: &Pose2,
+    scan: &LaserScan<N>,
+    params: &GridUpdateParams,
+) -> Result<IntegrateStats, GridError> {
+    if table.len() != pyramid.tile_count() {
+        return Err(GridError::BadTable);
+    }
+    for l in 0..pyramid.levels() {
+        let layout = pyramid.layout(l).ok_or(GridError::BadLayout)?;
+        check_fits(layout, pose, scan, params)?;
+    }
+    let mut total = IntegrateStats::default();
+    for l in 0..pyramid.levels() {
+        let layout = pyramid.layout(l).ok_or(GridError::BadLayout)?;
+        let part = table
+            .get_mut(pyramid.level_range(l))
+            .ok_or(GridError::BadTable)?;
+        let s = apply_scan(layout, arena, part, pose, scan, params)?;
+        total.cell_updates = total.cell_updates.saturating_add(s.cell_updates);
+        if l == 0 {
+            total.free_only_beams = s.free_only_beams;
+        }
+    }
+    Ok(total)
+}
+
+/// The ray of a beam: its length and whether it ends in a hit; `None` for beams the map does
+/// not use.
+fn ray_of(b: &crate::laser_scan::Beam, params: &GridUpdateParams) -> Option<(f32, bool)> {
+    if b.weight <= 0.0 {
+        return None;
+    }
+    match b.class {
+        BeamClass::Hit if b.range <= params.max_usable_range => Some((b.range, true)),
+        BeamClass::Hit => Some((params.max_usable_range, false)),
+        BeamClass::NoReturn if params.no_return_free_range > 0.0 => Some((
+            params.no_return_free_range.min(params.max_usable_range),
+            false,
+        )),
+        _ => None,
+    }
+}
+
+/// Checks that the sensor and every ray end lie in the map.
+fn check_fits<const N: usize>(
+    layout: &GridLayout,
+    pose: &Pose2,
+    scan: &LaserScan<N>,
+    params: &GridUpdateParams,
+) -> Result<(), GridError> {
     let origin_w = pose.transform_point(scan.origin());
-    let origin_cell = layout.cell_of(origin_w);
     let mut lo = origin_w;
     let mut hi = origin_w;
-    let mut fits = origin_cell.is_some();
-    let mut stats = IntegrateStats::default();
-    let ray_of = |b: &crate::laser_scan::Beam| -> Option<(f32, bool)> {
-        if b.weight <= 0.0 {
-            return None;
-        }
-        match b.class {
-            BeamClass::Hit if b.range <= params.max_usable_range => Some((b.range, true)),
-            BeamClass::Hit => Some((params.max_usable_range, false)),
-            BeamClass::NoReturn if params.no_return_free_range > 0.0 => Some((
-                params.no_return_free_range.min(params.max_usable_range),
-                false,
-            )),
-            _ => None,
-        }
-    };
-    // Pass 1: every endpoint must be in the map.
+    let mut fits = layout.cell_of(origin_w).is_some();
     for b in scan.beams() {
-        if let Some((r, _)) = ray_of(&b) {
+        if let Some((r, _)) = ray_of(&b, params) {
             let o = scan.origin();
             let e = pose.transform_point([o[0] + r * b.dir[0], o[1] + r * b.dir[1]]);
             lo = [lo[0].min(e[0]), lo[1].min(e[1])];
@@ -582,14 +885,31 @@ pub fn integrate_scan<const N: usize>(
             }
         }
     }
-    let Some(start) = origin_cell.filter(|_| fits) else {
-        return Err(GridError::OutOfBounds {
+    if fits {
+        Ok(())
+    } else {
+        Err(GridError::OutOfBounds {
             needed_min: lo,
             needed_max: hi,
             map_min: layout.origin(),
             map_max: layout.max_corner(),
-        });
-    };
+        })
+    }
+}
+
+/// Applies a scan that [`check_fits`] accepted.
+fn apply_scan<const N: usize>(
+    layout: &GridLayout,
+    arena: &mut TileArena<'_>,
+    table: &mut [TileRef],
+    pose: &Pose2,
+    scan: &LaserScan<N>,
+    params: &GridUpdateParams,
+) -> Result<IntegrateStats, GridError> {
+    let mut stats = IntegrateStats::default();
+    let start = layout
+        .cell_of(pose.transform_point(scan.origin()))
+        .ok_or(GridError::BadLayout)?;
     let mut w = GridWriter {
         layout,
         arena,
@@ -598,17 +918,33 @@ pub fn integrate_scan<const N: usize>(
         cached_index: 0,
         updates: 0,
     };
-    // Passes 2 and 3: misses along every ray, then the hits.
+    let cell = layout.resolution();
+    // Misses along every ray, then the hits.
     for pass_hits in [false, true] {
-        for b in scan.beams() {
-            let Some((r, hit)) = ray_of(&b) else { continue };
+        for (i, b) in scan.beams().enumerate() {
+            let Some((r, hit)) = ray_of(&b, params) else {
+                continue;
+            };
             let o = scan.origin();
             let e = pose.transform_point([o[0] + r * b.dir[0], o[1] + r * b.dir[1]]);
             let Some(end) = layout.cell_of(e) else {
                 continue;
             };
+            let free_end = if hit {
+                let free = r - grazing_margin(scan, i, &b, cell);
+                if free > 0.0 {
+                    layout.cell_of(
+                        pose.transform_point([o[0] + free * b.dir[0], o[1] + free * b.dir[1]]),
+                    )
+                } else {
+                    None
+                }
+            } else {
+                Some(end)
+            };
             let ray = Ray {
                 end,
+                free_end,
                 hit,
                 weight: b.weight,
             };
@@ -621,8 +957,8 @@ pub fn integrate_scan<const N: usize>(
                 }
             } else {
                 let d = weighted(params.miss, ray.weight);
-                if d != 0 {
-                    w.trace_free(start, ray.end, d, params.min, params.max)?;
+                if let (Some(free_end), true) = (ray.free_end, d != 0) {
+                    w.trace_free(start, free_end, d, params.min, params.max)?;
                 }
                 if !ray.hit {
                     stats.free_only_beams = stats.free_only_beams.saturating_add(1);
@@ -738,7 +1074,7 @@ mod tests {
         let (ux, uy) = layout.cell_of([-2.0, 1.0]).unwrap();
         assert_eq!(r.log_odds(ux, uy), 0);
         // The smooth map rises towards the wall.
-        let (m, gx, _, known) = r.interpolate(0, [1.99, 0.025]);
+        let (m, gx, _, known) = r.interpolate([1.99, 0.025]);
         assert!(known && m > 0.2 && gx > 0.0);
     }
 

@@ -19,7 +19,7 @@
 use crate::context_ekf::{ContextEkf, RangeBearing};
 use crate::geometry::{Pose2, wrap_angle};
 use crate::motion_model::{LN_TWO_PI, world_error};
-use crate::occupancy_grid::GridReader;
+use crate::occupancy_grid::{GridReader, MAX_LEVELS, UNKNOWN_MATCH_PROBABILITY};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 /// A beam endpoint in the robot frame, with the beam's weight in (0, 1].
@@ -44,14 +44,12 @@ pub struct TextTerm {
 
 /// Parameters of the mode search.
 ///
-/// Invariant: `1 ≤ levels ≤ 4`, `max_iterations ≥ 1`, weights finite and ≥ 0, fractions in
-/// [0, 1], bounds finite and > 0. Checked by [`MatcherParams::is_valid`].
+/// Invariant: `max_iterations ≥ 1`, weights finite and ≥ 0, fractions in [0, 1], bounds finite
+/// and > 0. Checked by [`MatcherParams::is_valid`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct MatcherParams {
-    /// Pyramid levels (1 = the fine map only; each level doubles the cell).
-    pub levels: u8,
     /// Levenberg–Marquardt iterations per level.
     pub max_iterations: u8,
     /// `λ_z`: weight of the scan's log-likelihood.
@@ -66,6 +64,9 @@ pub struct MatcherParams {
     pub max_correction_xy: f32,
     /// A mode turned further than this from `x_t⁺` is a failure (rad).
     pub max_correction_theta: f32,
+    /// Half-width of the correlative search window in standard deviations of the motion
+    /// prior; 0 disables the search.
+    pub search_sigmas: f32,
 }
 
 impl MatcherParams {
@@ -73,8 +74,7 @@ impl MatcherParams {
     #[must_use]
     pub fn is_valid(&self) -> bool {
         let pos = |v: f32| v.is_finite() && v > 0.0;
-        (1..=4).contains(&self.levels)
-            && self.max_iterations >= 1
+        self.max_iterations >= 1
             && self.scan_weight.is_finite()
             && self.scan_weight >= 0.0
             && self.text_weight.is_finite()
@@ -82,6 +82,8 @@ impl MatcherParams {
             && (0.0..=1.0).contains(&self.min_known_fraction)
             && pos(self.max_correction_xy)
             && pos(self.max_correction_theta)
+            && self.search_sigmas.is_finite()
+            && self.search_sigmas >= 0.0
     }
 }
 
@@ -109,6 +111,9 @@ pub struct MatchResult {
     pub evaluations: u32,
     /// Beams on known map at the mode (fine level).
     pub known_points: u32,
+    /// Gauss–Newton Hessian of the objective at the mode (fine level, prior and text
+    /// included): the information of the Laplace approximation of the target there.
+    pub hessian: Matrix3<f32>,
 }
 
 /// The motion prior: `x_t⁺` and the information matrix of the world-frame error.
@@ -118,7 +123,17 @@ pub struct MotionPrior {
     pub mean: Pose2,
     /// Inverse covariance of `(x − x⁺, y − y⁺, θ − θ⁺)`.
     pub information: Matrix3<f32>,
+    /// Standard deviations of the prior in position (m) and heading (rad): they size the
+    /// correlative search window.
+    pub sigma_xy: f32,
+    /// Heading standard deviation (rad).
+    pub sigma_theta: f32,
 }
+
+/// Largest half-width of the correlative search in translation, in cells of the level searched.
+pub const SEARCH_MAX_STEPS_XY: i32 = 2;
+/// Largest half-width of the correlative search in rotation, in angular steps.
+pub const SEARCH_MAX_STEPS_THETA: i32 = 15;
 
 #[derive(Clone, Copy)]
 struct Eval {
@@ -130,8 +145,9 @@ struct Eval {
 
 /// The objective of Eq. (8) for one particle.
 pub struct Objective<'o, 'g, 'a> {
-    /// The particle's grid.
-    pub grid: GridReader<'g, 'a>,
+    /// The particle's map pyramid, finest first; the search runs from the coarsest present
+    /// level down to level 0.
+    pub grids: [Option<GridReader<'g, 'a>>; MAX_LEVELS],
     /// Matchable beam endpoints.
     pub points: &'o [MatchPoint],
     /// Associated text observations.
@@ -142,17 +158,24 @@ pub struct Objective<'o, 'g, 'a> {
 
 impl Objective<'_, '_, '_> {
     fn evaluate(&self, level: u32, x: &Pose2, prior: Option<&MotionPrior>) -> Eval {
+        let grid = self.grids.get(level as usize).copied().flatten();
         let (s, c) = libm::sincosf(x.theta);
         let mut cost = 0.0f32;
-        let mut g = Vector3::zeros();
-        let mut h = Matrix3::zeros();
         let mut known = 0u32;
         let lz = self.params.scan_weight;
+        // Upper triangle of H and g, accumulated by hand (the hot loop).
+        let (mut h11, mut h12, mut h13, mut h22, mut h23, mut h33) =
+            (0.0f32, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut g1, mut g2, mut g3) = (0.0f32, 0.0, 0.0);
         for mp in self.points {
             let [px, py] = mp.p;
             let wx = x.x + c * px - s * py;
             let wy = x.y + s * px + c * py;
-            let (m, dmx, dmy, is_known) = self.grid.interpolate(level, [wx, wy]);
+            let (m, dmx, dmy, is_known) = match (level, grid) {
+                (0, Some(g)) => g.spline([wx, wy]),
+                (_, Some(g)) => g.interpolate([wx, wy]),
+                (_, None) => (UNKNOWN_MATCH_PROBABILITY, 0.0, 0.0, false),
+            };
             if is_known {
                 known = known.saturating_add(1);
             }
@@ -161,10 +184,21 @@ impl Objective<'_, '_, '_> {
             cost += 0.5 * w * r * r;
             // ∂r/∂x = −∇M · ∂(x ⊕ p)/∂x.
             let dth = dmx * (-s * px - c * py) + dmy * (c * px - s * py);
-            let j = Vector3::new(-dmx, -dmy, -dth);
-            g += j * (w * r);
-            h += j * j.transpose() * w;
+            let (j1, j2, j3) = (-dmx, -dmy, -dth);
+            let wr = w * r;
+            g1 += j1 * wr;
+            g2 += j2 * wr;
+            g3 += j3 * wr;
+            let (wj1, wj2) = (w * j1, w * j2);
+            h11 += wj1 * j1;
+            h12 += wj1 * j2;
+            h13 += wj1 * j3;
+            h22 += wj2 * j2;
+            h23 += wj2 * j3;
+            h33 += w * j3 * j3;
         }
+        let mut g = Vector3::new(g1, g2, g3);
+        let mut h = Matrix3::new(h11, h12, h13, h12, h22, h23, h13, h23, h33);
         let lo = self.params.text_weight;
         for t in self.texts {
             if let Some((y, jy, q_inv)) = text_residual(t, x) {
@@ -191,11 +225,11 @@ impl Objective<'_, '_, '_> {
     pub fn log_likelihood(&self, x: &Pose2) -> (f32, f32) {
         let (s, c) = libm::sincosf(x.theta);
         let mut ez = 0.0f32;
+        let fine = self.grids.first().copied().flatten();
         for mp in self.points {
             let [px, py] = mp.p;
-            let (m, _, _, _) = self
-                .grid
-                .interpolate(0, [x.x + c * px - s * py, x.y + s * px + c * py]);
+            let p = [x.x + c * px - s * py, x.y + s * px + c * py];
+            let m = fine.map_or(UNKNOWN_MATCH_PROBABILITY, |g| g.spline(p).0);
             let r = 1.0 - m;
             ez += 0.5 * mp.w * r * r;
         }
@@ -222,20 +256,26 @@ impl Objective<'_, '_, '_> {
         if (start.known as f32) < need {
             return Err(MatchFailure::NotEnoughOverlap);
         }
-        let mut x = *init;
+        let levels = self.grids.iter().take_while(|g| g.is_some()).count().max(1) as u32;
+        let (mut x, searched) = self.correlative_search(levels.saturating_sub(1), init, prior);
         let mut iterations = 0u32;
-        let mut evaluations = 1u32;
-        let levels = u32::from(p.levels.clamp(1, 4));
+        let mut evaluations = 1u32.saturating_add(searched);
         let mut final_eval = start;
         for level in (0..levels).rev() {
-            let mut cur = if level == 0 && iterations == 0 {
+            let mut cur = if level == 0 && iterations == 0 && searched == 0 {
                 start
             } else {
                 evaluations = evaluations.saturating_add(1);
                 self.evaluate(level, &x, Some(prior))
             };
             let mut damping = 1e-3f32;
-            for _ in 0..p.max_iterations {
+            // Coarse levels only bring the pose into the fine basin: a few iterations suffice.
+            let max_it = if level == 0 {
+                p.max_iterations
+            } else {
+                p.max_iterations.min(4)
+            };
+            for _ in 0..max_it {
                 let mut a = cur.h;
                 a.m11 += damping * a.m11.max(1e-6) + 1e-9;
                 a.m22 += damping * a.m22.max(1e-6) + 1e-9;
@@ -252,11 +292,14 @@ impl Objective<'_, '_, '_> {
                 let e = self.evaluate(level, &cand, Some(prior));
                 evaluations = evaluations.saturating_add(1);
                 if e.cost.is_finite() && e.cost <= cur.cost {
+                    let decrease = cur.cost - e.cost;
                     x = cand;
                     cur = e;
                     iterations = iterations.saturating_add(1);
                     damping = (damping * 0.3).max(1e-7);
-                    if libm::hypotf(step.x, step.y) < 1e-4 && libm::fabsf(step.z) < 1e-4 {
+                    let tiny_step =
+                        libm::hypotf(step.x, step.y) < 1e-4 && libm::fabsf(step.z) < 5e-5;
+                    if tiny_step || decrease <= 1e-5 * cur.cost.max(1e-6) {
                         break;
                     }
                 } else {
@@ -283,7 +326,103 @@ impl Objective<'_, '_, '_> {
             iterations,
             evaluations,
             known_points: final_eval.known,
+            hessian: final_eval.h,
         })
+    }
+}
+
+impl Objective<'_, '_, '_> {
+    /// Correlative search (Olson's brute force, on one level of the pyramid): every pose on a
+    /// grid of ±`search_sigmas`·σ of the motion prior — translation in cells of `level`, rotation in steps that
+    /// move a beam at the median range by one cell, each half-width capped by
+    /// [`SEARCH_MAX_STEPS_XY`] / [`SEARCH_MAX_STEPS_THETA`] — is scored by the objective with
+    /// nearest-cell lookups, and the best is the start of the local search. A small prior skips
+    /// it. This is what lets the mode search recover from the large odometry errors of long
+    /// update intervals. Returns the start and the number of candidates scored (in units of one
+    /// pass over the beams).
+    fn correlative_search(&self, level: u32, init: &Pose2, prior: &MotionPrior) -> (Pose2, u32) {
+        let Some(grid) = self.grids.get(level as usize).copied().flatten() else {
+            return (*init, 0);
+        };
+        let cell = grid.layout().resolution();
+        // Median range of the beams, from a bounded sample, for the angular step.
+        let mut sample = [0.0f32; 64];
+        let stride = self
+            .points
+            .len()
+            .checked_div(sample.len())
+            .unwrap_or(1)
+            .max(1);
+        let mut n_sample = 0usize;
+        for (slot, mp) in sample.iter_mut().zip(self.points.iter().step_by(stride)) {
+            *slot = libm::hypotf(mp.p[0], mp.p[1]);
+            n_sample = n_sample.saturating_add(1);
+        }
+        let used = sample.get_mut(..n_sample).unwrap_or(&mut []);
+        used.sort_unstable_by(f32::total_cmp);
+        let median = used.get(n_sample / 2).copied().unwrap_or(1.0).max(1.0);
+        let d_theta = cell / median;
+        let steps = |half: f32, step: f32, cap: i32| -> i32 {
+            let n = libm::floorf(half / step + 0.5);
+            if n.is_finite() && n > 0.0 {
+                (n as i32).min(cap)
+            } else {
+                0
+            }
+        };
+        let k = self.params.search_sigmas;
+        let n_xy = steps(k * prior.sigma_xy, cell, SEARCH_MAX_STEPS_XY);
+        let n_th = steps(k * prior.sigma_theta, d_theta, SEARCH_MAX_STEPS_THETA);
+        if n_xy == 0 && n_th == 0 {
+            return (*init, 0);
+        }
+        const SIDE: usize = (2 * SEARCH_MAX_STEPS_XY + 1) as usize;
+        // n_xy ≤ SEARCH_MAX_STEPS_XY, so the side fits the arrays.
+        let side = (n_xy as usize)
+            .saturating_mul(2)
+            .saturating_add(1)
+            .min(SIDE);
+        let shift = |i: usize| (i as f32 - n_xy as f32) * cell;
+        let lz = self.params.scan_weight;
+        let mut best = (f32::INFINITY, *init);
+        let mut candidates = 0u32;
+        for kt in n_th.saturating_neg()..=n_th {
+            let theta = init.theta + kt as f32 * d_theta;
+            let (s, c) = libm::sincosf(theta);
+            let mut cost = [[0.0f32; SIDE]; SIDE];
+            for mp in self.points {
+                let [px, py] = mp.p;
+                let wx = init.x + c * px - s * py;
+                let wy = init.y + s * px + c * py;
+                for (iy, row) in cost.iter_mut().enumerate().take(side) {
+                    let dy = shift(iy);
+                    for (ix, acc) in row.iter_mut().enumerate().take(side) {
+                        let dx = shift(ix);
+                        let pr = grid
+                            .layout()
+                            .cell_of([wx + dx, wy + dy])
+                            .map_or(UNKNOWN_MATCH_PROBABILITY, |(cx, cy)| {
+                                grid.probability(cx, cy)
+                            });
+                        let r = 1.0 - pr;
+                        *acc += 0.5 * lz * mp.w * r * r;
+                    }
+                }
+            }
+            for (iy, row) in cost.iter().enumerate().take(side) {
+                for (ix, acc) in row.iter().enumerate().take(side) {
+                    let cand = Pose2::new(init.x + shift(ix), init.y + shift(iy), theta);
+                    let e = world_error(&cand, &prior.mean);
+                    let e = Vector3::new(e[0], e[1], e[2]);
+                    let total = acc + 0.5 * e.dot(&(prior.information * e));
+                    candidates = candidates.saturating_add(1);
+                    if total < best.0 {
+                        best = (total, cand);
+                    }
+                }
+            }
+        }
+        (best.1, candidates)
     }
 }
 
@@ -323,7 +462,9 @@ mod tests {
     extern crate std;
     use super::*;
     use crate::laser_scan::{BeamReading, LaserScan, ScanGeometry};
-    use crate::occupancy_grid::{GridLayout, GridUpdateParams, ProbabilityLut, integrate_scan};
+    use crate::occupancy_grid::{
+        GridUpdateParams, ProbabilityLut, PyramidLayout, integrate_scan_pyramid, pyramid_readers,
+    };
     use crate::tile_arena::{TileArena, TileRef, UNKNOWN_TILE};
     use crate::time::Timestamp;
     use std::vec;
@@ -379,7 +520,6 @@ mod tests {
 
     fn params() -> MatcherParams {
         MatcherParams {
-            levels: 2,
             max_iterations: 20,
             scan_weight: 1.0,
             text_weight: 1.0,
@@ -387,12 +527,13 @@ mod tests {
             min_known_points: 10,
             max_correction_xy: 0.5,
             max_correction_theta: 0.5,
+            search_sigmas: 3.0,
         }
     }
 
     #[test]
     fn recovers_a_displaced_pose() {
-        let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 6.0).unwrap();
+        let layout = PyramidLayout::new(0.05, [0.0, 0.0], 8.0, 6.0, 2).unwrap();
         let n = 256;
         let mut tiles = vec![UNKNOWN_TILE; n];
         let mut refs = vec![0u32; n];
@@ -411,7 +552,7 @@ mod tests {
             let pose = Pose2::new(-1.0 + 0.3 * k as f32, -0.5, 0.1 * k as f32);
             let scan =
                 LaserScan::<360>::new(Timestamp(0), geometry(), &room_scan(&pose), None).unwrap();
-            integrate_scan(&layout, &mut arena, &mut table, &pose, &scan, &gp).unwrap();
+            integrate_scan_pyramid(&layout, &mut arena, &mut table, &pose, &scan, &gp).unwrap();
         }
         let truth = Pose2::new(-0.2, -0.3, 0.25);
         let scan =
@@ -425,7 +566,7 @@ mod tests {
             .collect();
         let lut = ProbabilityLut::new();
         let obj = Objective {
-            grid: GridReader::new(&layout, &arena, &table, &lut),
+            grids: pyramid_readers(&layout, &arena, &table, &lut),
             points: &points,
             texts: &[],
             params: &params(),
@@ -434,6 +575,8 @@ mod tests {
         let prior = MotionPrior {
             mean: init,
             information: Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0)),
+            sigma_xy: 0.05,
+            sigma_theta: 0.03,
         };
         let r = obj.find_mode(&init, &prior).unwrap();
         let e = truth.between(&r.pose);
@@ -445,7 +588,7 @@ mod tests {
 
     #[test]
     fn empty_map_is_a_failure() {
-        let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 6.0).unwrap();
+        let layout = PyramidLayout::new(0.05, [0.0, 0.0], 8.0, 6.0, 2).unwrap();
         let mut tiles = vec![UNKNOWN_TILE; 4];
         let mut refs = vec![0u32; 4];
         let mut free = vec![0u32; 4];
@@ -457,7 +600,7 @@ mod tests {
             w: 1.0,
         }; 50];
         let obj = Objective {
-            grid: GridReader::new(&layout, &arena, &table, &lut),
+            grids: pyramid_readers(&layout, &arena, &table, &lut),
             points: &points,
             texts: &[],
             params: &params(),
@@ -465,6 +608,8 @@ mod tests {
         let prior = MotionPrior {
             mean: Pose2::IDENTITY,
             information: Matrix3::identity(),
+            sigma_xy: 0.05,
+            sigma_theta: 0.03,
         };
         assert_eq!(
             obj.find_mode(&Pose2::IDENTITY, &prior),
