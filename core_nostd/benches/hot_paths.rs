@@ -3,6 +3,14 @@
 //! mode search of Eq. (8), and `integrateScan` on a three-level pyramid. The whole filter update
 //! on real data is benchmarked in `mission/benches/filter_update.rs`.
 
+// A benchmark is not the core: it may stop on a setup error, index and do arithmetic freely.
+#![allow(
+    clippy::expect_used,
+    clippy::unwrap_used,
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects
+)]
+
 use contextslam_core::geometry::Pose2;
 use contextslam_core::laser_scan::{BeamReading, LaserScan, ScanGeometry};
 use contextslam_core::occupancy_grid::{
