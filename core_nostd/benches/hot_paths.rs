@@ -136,6 +136,7 @@ fn bench_matcher(c: &mut Criterion) {
         max_correction_xy: 0.5,
         max_correction_theta: 0.4,
         search_sigmas: 3.0,
+        max_range_m: 25.0,
     };
     let obj = Objective {
         grids: pyramid_readers(&pyramid, &arena, &table, &lut),

@@ -51,10 +51,15 @@ pub struct GridConfig {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct OdometryLimits {
-    /// A step between two consecutive readings longer than this is a jump, not motion (m).
+    /// A step between two consecutive readings longer than this, plus what the top speed covers
+    /// in the time between them, is a jump, not motion (m).
     pub max_step_m: f32,
-    /// A turn between two consecutive readings larger than this is a jump (rad).
+    /// The same for turns (rad).
     pub max_step_rad: f32,
+    /// Top speed of the robot (m/s): a recording with a gap of seconds may move far legally.
+    pub max_speed_mps: f32,
+    /// Top turn rate (rad/s).
+    pub max_turn_rate_rps: f32,
 }
 
 /// Text landmarks (Eqs. 11–19).
@@ -208,11 +213,23 @@ impl SlamConfig {
         )?;
         check(finite_pos(self.odometry.max_step_m), "odometry.max_step_m")?;
         check(
+            finite_nonneg(self.odometry.max_speed_mps),
+            "odometry.max_speed_mps",
+        )?;
+        check(
+            finite_nonneg(self.odometry.max_turn_rate_rps),
+            "odometry.max_turn_rate_rps",
+        )?;
+        check(
             finite_pos(self.odometry.max_step_rad),
             "odometry.max_step_rad",
         )?;
         check(self.motion.is_valid(), "motion")?;
         check(self.matcher.is_valid(), "matcher")?;
+        check(
+            self.matcher.max_range_m < self.grid.max_usable_range_m,
+            "matcher.max_range_m",
+        )?;
         check(self.proposal.is_valid(), "proposal")?;
         check(
             finite_pos(self.text.association_gate),

@@ -34,6 +34,7 @@ use crate::resampling::low_variance;
 use crate::rng::SlamRng;
 use crate::scan_matcher::{MatchFailure, MatchPoint, MotionPrior, Objective, TextTerm};
 use crate::tile_arena::{ArenaError, Tile, TileArena, TileRef};
+use crate::time::Timestamp;
 use crate::weights::normalize;
 
 /// Text observations used per update; more are dropped and counted.
@@ -236,6 +237,7 @@ pub struct ContextSlam<'a> {
     rng: SlamRng,
     initial_pose: Pose2,
     odom_last: Option<Pose2>,
+    stamp_last: Timestamp,
     odom_at_update: Pose2,
     stopped: bool,
     last_n_eff: f32,
@@ -312,6 +314,7 @@ impl<'a> ContextSlam<'a> {
             rng: SlamRng::from_seed(seed),
             initial_pose,
             odom_last: None,
+            stamp_last: Timestamp(0),
             odom_at_update: Pose2::IDENTITY,
             stopped: false,
             last_n_eff: n as f32,
@@ -498,12 +501,17 @@ impl<'a> ContextSlam<'a> {
         let Some(last) = self.odom_last else {
             self.initialize(scan)?;
             self.odom_last = Some(odometry);
+            self.stamp_last = scan.stamp();
             self.odom_at_update = odometry;
             return Ok(Outcome::Initialized);
         };
         let step = last.between(&odometry);
-        if step.translation_norm() > self.config.odometry.max_step_m
-            || libm::fabsf(step.theta) > self.config.odometry.max_step_rad
+        // Time between the readings; logs may run backwards, so its magnitude.
+        let dt = libm::fabsf(scan.stamp().seconds_since(self.stamp_last));
+        self.stamp_last = scan.stamp();
+        let lim = &self.config.odometry;
+        if step.translation_norm() > lim.max_step_m + lim.max_speed_mps * dt
+            || libm::fabsf(step.theta) > lim.max_step_rad + lim.max_turn_rate_rps * dt
         {
             // Keep the motion since the last update, drop the jump.
             let since = self.odom_at_update.between(&last);
@@ -593,7 +601,11 @@ impl<'a> ContextSlam<'a> {
     /// point buffer as robot-frame endpoints. Returns how many.
     fn prepare_points<const N: usize>(&mut self, scan: &LaserScan<N>) -> usize {
         let o = scan.origin();
-        let max_r = self.config.grid.max_usable_range_m;
+        let max_r = self
+            .config
+            .matcher
+            .max_range_m
+            .min(self.config.grid.max_usable_range_m);
         let mut count = 0usize;
         let mut over = 0u64;
         for b in scan.beams() {

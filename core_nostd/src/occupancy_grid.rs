@@ -747,9 +747,9 @@ impl GridWriter<'_, '_> {
 }
 
 /// Neighbouring endpoints further apart than this are not taken as one surface (m).
-const SURFACE_GAP: f32 = 1.0;
+const SURFACE_GAP: f32 = 10.0;
 /// The smallest sine of incidence used: the margin is at most `cell / MIN_INCIDENCE_SIN`.
-const MIN_INCIDENCE_SIN: f32 = 0.1;
+const MIN_INCIDENCE_SIN: f32 = 0.01;
 
 /// How far before its endpoint a hit beam stops marking free space: `cell / sin α`, with `α`
 /// the angle between the beam and the surface it hit (its tangent from the neighbouring

@@ -67,6 +67,12 @@ pub struct MatcherParams {
     /// Half-width of the correlative search window in standard deviations of the motion
     /// prior; 0 disables the search.
     pub search_sigmas: f32,
+    /// Beams longer than this are not matched (m). It must stay below the mapping range
+    /// (`grid.max_usable_range_m`): the map then reaches past every matched endpoint. Were the
+    /// two equal, the farthest endpoints of every new scan would land just beyond where the map
+    /// of the previous scans ends — and pull the match back toward the known part of the wall,
+    /// a lag that adds up along every corridor.
+    pub max_range_m: f32,
 }
 
 impl MatcherParams {
@@ -84,6 +90,7 @@ impl MatcherParams {
             && pos(self.max_correction_theta)
             && self.search_sigmas.is_finite()
             && self.search_sigmas >= 0.0
+            && pos(self.max_range_m)
     }
 }
 
@@ -528,6 +535,7 @@ mod tests {
             max_correction_xy: 0.5,
             max_correction_theta: 0.5,
             search_sigmas: 3.0,
+            max_range_m: 20.0,
         }
     }
 

@@ -7,6 +7,7 @@ pub mod filter_memory;
 pub mod log_replay;
 pub mod map_command;
 pub mod map_output;
+pub mod odometry_sync;
 pub mod pose2d;
 pub mod relations;
 pub mod run_stats;

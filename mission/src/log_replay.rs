@@ -5,9 +5,10 @@
 //! particle's corrected pose at the last update composed with the odometry since), the causal
 //! estimate at every reading, and the best particle's map.
 
-use crate::carmen::{CarmenError, CarmenReader, LaserRecord, Record};
+use crate::carmen::{CarmenError, CarmenReader, LaserRecord};
 use crate::filter_memory::FilterMemory;
 use crate::map_output::OccupancyImage;
+use crate::odometry_sync::{OdometrySync, SyncCounts};
 use crate::pose2d::Pose2d;
 use crate::settings::Settings;
 use crate::timestamp::Timestamp;
@@ -114,6 +115,8 @@ pub struct ReplayOutput {
     pub first_skipped: Option<String>,
     /// The configuration used (after overrides).
     pub settings: Settings,
+    /// How each reading's odometry was obtained.
+    pub odometry_sync: SyncCounts,
 }
 
 /// Per reading: its time, the update it follows, and the odometry since that update's anchor.
@@ -273,12 +276,11 @@ pub fn replay_carmen(
     let mut first_skipped = None;
     let wall0 = Instant::now();
     let cpu0 = cpu_now();
-    let mut reader = reader;
+    let mut lasers = OdometrySync::new(reader, settings.carmen.interpolate_odometry);
     let mut since_bar = 0u32;
-    while let Some(item) = reader.next() {
+    while let Some(item) = lasers.next() {
         let rec = match item {
-            Ok(Record::Laser(l)) => l,
-            Ok(_) => continue,
+            Ok(l) => l,
             Err(e) if options.skip_bad_lines => {
                 skipped_lines += 1;
                 first_skipped.get_or_insert_with(|| e.to_string());
@@ -288,7 +290,7 @@ pub fn replay_carmen(
         };
         since_bar += 1;
         if since_bar >= 64 {
-            bar.set_position(reader.bytes_read());
+            bar.set_position(lasers.inner().bytes_read());
             since_bar = 0;
         }
         let scan = build_scan(&rec, &settings, &mut readings, &file)?;
@@ -385,6 +387,7 @@ pub fn replay_carmen(
     let (_, peak_nodes) = f.trajectory_nodes_in_use();
     let filter_stats = *f.stats();
     drop(f);
+    let odometry_sync = lasers.counts();
     let memory_report = MemoryReport {
         filter_reserved_bytes: reserved,
         filter_peak_used_bytes: memory.used_bytes(peak_tiles, peak_nodes),
@@ -408,6 +411,7 @@ pub fn replay_carmen(
         skipped_lines,
         first_skipped,
         settings,
+        odometry_sync,
     })
 }
 

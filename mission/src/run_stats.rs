@@ -78,6 +78,8 @@ pub struct MapRunStats {
     pub skipped_lines: usize,
     /// The first of them.
     pub first_skipped: Option<String>,
+    /// How each reading's odometry was obtained.
+    pub odometry_sync: crate::odometry_sync::SyncCounts,
 }
 
 /// Peak resident set size from `/proc/self/status` (Linux), in bytes.
@@ -124,6 +126,7 @@ impl MapRunStats {
             filter: out.filter_stats,
             skipped_lines: out.skipped_lines,
             first_skipped: out.first_skipped.clone(),
+            odometry_sync: out.odometry_sync,
         }
     }
 }

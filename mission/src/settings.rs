@@ -14,6 +14,9 @@ pub struct CarmenSettings {
     pub flaser_max_range_m: f32,
     /// Readings below this are invalid.
     pub min_range_m: f32,
+    /// Interpolate each reading's odometry at its timestamp between the `ODOM` messages around
+    /// it (see `odometry_sync`), instead of the stale pose the `FLASER` line carries.
+    pub interpolate_odometry: bool,
 }
 
 /// Everything in the configuration file.
