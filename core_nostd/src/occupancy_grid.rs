@@ -184,11 +184,14 @@ impl GridLayout {
     #[must_use]
     pub fn cell_of(&self, p: [f32; 2]) -> Option<(u32, u32)> {
         let c = self.to_cell_coords(p);
-        let fx = libm::floorf(c[0]);
-        let fy = libm::floorf(c[1]);
-        // NaN fails both comparisons; the upper bounds are exact in f32 (≤ 2²⁰).
-        if fx >= 0.0 && fy >= 0.0 && fx < self.cells_x() as f32 && fy < self.cells_y() as f32 {
-            Some((fx as u32, fy as u32))
+        // NaN fails both comparisons; the upper bounds are exact in f32 (≤ 2²⁰). For the
+        // non-negative values that pass, truncation is the floor.
+        if c[0] >= 0.0
+            && c[1] >= 0.0
+            && c[0] < self.cells_x() as f32
+            && c[1] < self.cells_y() as f32
+        {
+            Some((c[0] as u32, c[1] as u32))
         } else {
             None
         }

@@ -263,7 +263,8 @@ impl Objective<'_, '_, '_> {
         if (start.known as f32) < need {
             return Err(MatchFailure::NotEnoughOverlap);
         }
-        let levels = self.grids.iter().take_while(|g| g.is_some()).count().max(1) as u32;
+        let available = self.grids.iter().take_while(|g| g.is_some()).count().max(1) as u32;
+        let levels = self.levels_needed(available, prior);
         let (mut x, searched) = self.correlative_search(levels.saturating_sub(1), init, prior);
         let mut iterations = 0u32;
         let mut evaluations = 1u32.saturating_add(searched);
@@ -304,14 +305,17 @@ impl Objective<'_, '_, '_> {
                     cur = e;
                     iterations = iterations.saturating_add(1);
                     damping = (damping * 0.3).max(1e-7);
+                    // Sub-millimetre steps: the proposal's samples refine the rest.
                     let tiny_step =
-                        libm::hypotf(step.x, step.y) < 1e-4 && libm::fabsf(step.z) < 5e-5;
-                    if tiny_step || decrease <= 1e-5 * cur.cost.max(1e-6) {
+                        libm::hypotf(step.x, step.y) < 5e-4 && libm::fabsf(step.z) < 2e-4;
+                    if tiny_step || decrease <= 1e-4 * cur.cost.max(1e-6) {
                         break;
                     }
                 } else {
+                    // A rejected step near the optimum is rounding noise; three in a row end
+                    // the level.
                     damping *= 10.0;
-                    if damping > 1e4 {
+                    if damping > 1.0 {
                         break;
                     }
                 }
@@ -339,6 +343,24 @@ impl Objective<'_, '_, '_> {
 }
 
 impl Objective<'_, '_, '_> {
+    /// How many pyramid levels the search needs: the fine level, and coarser ones until a cell
+    /// covers twice the prior's uncertainty at a beam endpoint `σ_xy + σ_θ · r` (`r` = 5 m). A
+    /// small prior (frequent updates) matches on the fine levels only; a large one (long update
+    /// intervals) starts coarse, where the basin is wide.
+    fn levels_needed(&self, available: u32, prior: &MotionPrior) -> u32 {
+        let Some(fine) = self.grids.first().copied().flatten() else {
+            return 1;
+        };
+        let reach = 2.0 * (prior.sigma_xy + 5.0 * prior.sigma_theta);
+        let mut cell = fine.layout().resolution();
+        let mut levels = 1u32;
+        while levels < available && cell < reach {
+            cell *= 2.0;
+            levels = levels.saturating_add(1);
+        }
+        levels
+    }
+
     /// Correlative search (Olson's brute force, on one level of the pyramid): every pose on a
     /// grid of ±`search_sigmas`·σ of the motion prior — translation in cells of `level`, rotation in steps that
     /// move a beam at the median range by one cell, each half-width capped by
