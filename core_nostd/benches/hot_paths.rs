@@ -136,6 +136,8 @@ fn bench_matcher(c: &mut Criterion) {
         max_correction_xy: 0.5,
         max_correction_theta: 0.4,
         search_sigmas: 3.0,
+        search_min_xy_m: 0.0,
+        search_min_theta_rad: 0.0,
         max_range_m: 25.0,
     };
     let obj = Objective {

@@ -67,6 +67,12 @@ pub struct MatcherParams {
     /// Half-width of the correlative search window in standard deviations of the motion
     /// prior; 0 disables the search.
     pub search_sigmas: f32,
+    /// Smallest half-width of the correlative search in position (m), however small the motion
+    /// prior: wide enough to pull a drifted particle back onto the map it made on an earlier
+    /// visit (the motion prior in the score keeps it from jumping without cause).
+    pub search_min_xy_m: f32,
+    /// The same in heading (rad).
+    pub search_min_theta_rad: f32,
     /// Beams longer than this are not matched (m). It must stay below the mapping range
     /// (`grid.max_usable_range_m`): the map then reaches past every matched endpoint. Were the
     /// two equal, the farthest endpoints of every new scan would land just beyond where the map
@@ -91,6 +97,10 @@ impl MatcherParams {
             && self.search_sigmas.is_finite()
             && self.search_sigmas >= 0.0
             && pos(self.max_range_m)
+            && self.search_min_xy_m.is_finite()
+            && self.search_min_xy_m >= 0.0
+            && self.search_min_theta_rad.is_finite()
+            && self.search_min_theta_rad >= 0.0
     }
 }
 
@@ -400,8 +410,10 @@ impl Objective<'_, '_, '_> {
             }
         };
         let k = self.params.search_sigmas;
-        let n_xy = steps(k * prior.sigma_xy, cell, SEARCH_MAX_STEPS_XY);
-        let n_th = steps(k * prior.sigma_theta, d_theta, SEARCH_MAX_STEPS_THETA);
+        let half_xy = (k * prior.sigma_xy).max(self.params.search_min_xy_m);
+        let half_th = (k * prior.sigma_theta).max(self.params.search_min_theta_rad);
+        let n_xy = steps(half_xy, cell, SEARCH_MAX_STEPS_XY);
+        let n_th = steps(half_th, d_theta, SEARCH_MAX_STEPS_THETA);
         if n_xy == 0 && n_th == 0 {
             return (*init, 0);
         }
@@ -557,6 +569,8 @@ mod tests {
             max_correction_xy: 0.5,
             max_correction_theta: 0.5,
             search_sigmas: 3.0,
+            search_min_xy_m: 0.0,
+            search_min_theta_rad: 0.0,
             max_range_m: 20.0,
         }
     }
