@@ -101,11 +101,13 @@ pub struct SlamConfig {
     pub particles: u16,
     /// Resample when `N_eff < resample_threshold · N` (`T` of Algorithm 1).
     pub resample_threshold: f32,
-    /// Exponent `τ ∈ (0, 1]` of the weight update, `W_t = W_{t−1} · n_μ^τ` (Eq. 10 is τ = 1).
+    /// Exponent `τ ∈ (0, 1]` of the laser-and-motion part of the weight update (Eq. 10 is
+    /// τ = 1): `W_t = W_{t−1} · mean_j [Pr(z|M,x_j) Pr(x_j|x_{t−1},y)]^τ Pr(o|K,x_j)`.
     /// Consecutive scans overlap almost entirely, so their likelihoods are far from
     /// independent; counting each at full weight collapses the particle set within a few
     /// updates. τ discounts that double counting (GMapping's likelihood gain plays the same
-    /// role).
+    /// role). The text observations are independent evidence and are not discounted; the
+    /// proposal itself uses the undiscounted target.
     pub weight_temperature: f32,
     /// When to update.
     pub update: UpdatePolicy,

@@ -29,7 +29,9 @@ use crate::occupancy_grid::{
     GridError, GridLayout, GridReader, GridUpdateParams, ProbabilityLut, PyramidLayout,
     integrate_scan_pyramid, pyramid_readers,
 };
-use crate::proposal::{GaussianProposal, MAX_PROPOSAL_SAMPLES, SampleRegion, sample_offsets};
+use crate::proposal::{
+    GaussianProposal, MAX_PROPOSAL_SAMPLES, SampleRegion, log_mean_exp, sample_offsets,
+};
 use crate::resampling::low_variance;
 use crate::rng::SlamRng;
 use crate::scan_matcher::{MatchFailure, MatchPoint, MotionPrior, Objective, TextTerm};
@@ -172,11 +174,11 @@ pub struct FilterStats {
     pub weight_resets: u32,
     /// Resampling runs.
     pub resamples: u32,
-    /// Beams with a hit, in updates.
+    /// Beams with a hit, over all readings.
     pub beams_hit: u64,
-    /// No-return beams, in updates.
+    /// No-return beams, over all readings.
     pub beams_no_return: u64,
-    /// Invalid beams (NaN, infinite, negative, out of range), in updates; never used.
+    /// Invalid beams (NaN, infinite, negative, out of range), over all readings; never used.
     pub beams_invalid: u64,
     /// Beam weights clamped into [0, 1].
     pub beam_weights_clamped: u64,
@@ -483,6 +485,7 @@ impl<'a> ContextSlam<'a> {
             self.stats.invalid_odometry = self.stats.invalid_odometry.saturating_add(1);
             return Err(SlamError::InvalidOdometry);
         }
+        self.count_beams(scan);
         let result = self.process_inner(scan, odometry, texts);
         if let Err(e) = result
             && e != SlamError::InvalidOdometry
@@ -540,7 +543,6 @@ impl<'a> ContextSlam<'a> {
         let layout = self
             .config
             .pyramid([self.initial_pose.x, self.initial_pose.y])?;
-        self.count_beams(scan);
         let first = self.table_range(0);
         let table0 = self
             .tables
@@ -677,7 +679,6 @@ impl<'a> ContextSlam<'a> {
         texts: &[TextObservation<'_>],
     ) -> Result<Outcome, SlamError> {
         let layout = self.layout.ok_or(SlamError::Stopped)?;
-        self.count_beams(scan);
         let n_points = self.prepare_points(scan);
         let mut prepared = [PreparedText {
             id: TextId(0),
@@ -787,6 +788,9 @@ impl<'a> ContextSlam<'a> {
         // Mode search, proposal, sample, weight.
         let mut offsets = [[0.0f32; 3]; MAX_PROPOSAL_SAMPLES];
         let mut sample_ll = [0.0f32; MAX_PROPOSAL_SAMPLES];
+        // The same samples with the scan tempered by τ: for the weight (see `weight_temperature`).
+        let mut weight_ll = [0.0f32; MAX_PROPOSAL_SAMPLES];
+        let tau = self.config.weight_temperature;
         let (x_t, log_weight_gain) = {
             let table = self
                 .tables
@@ -823,14 +827,21 @@ impl<'a> ContextSlam<'a> {
                         sample_offsets(&self.config.proposal, &region, &mut self.rng, &mut offsets);
                     self.stats.sample_evaluations =
                         self.stats.sample_evaluations.saturating_add(ns as u64);
-                    for (o, ll) in offsets.iter().zip(sample_ll.iter_mut()).take(ns) {
+                    for ((o, ll), wl) in offsets
+                        .iter()
+                        .zip(sample_ll.iter_mut())
+                        .zip(weight_ll.iter_mut())
+                        .take(ns)
+                    {
                         let x = Pose2::new(
                             mode.pose.x + o[0],
                             mode.pose.y + o[1],
                             mode.pose.theta + o[2],
                         );
                         let (lz, lo) = objective.log_likelihood(&x);
-                        *ll = lz + lo + new_text_ll + MotionNoise::log_density(&x, &x_plus, sigmas);
+                        let lm = MotionNoise::log_density(&x, &x_plus, sigmas);
+                        *ll = lz + lm + lo + new_text_ll;
+                        *wl = tau * (lz + lm) + lo + new_text_ll;
                     }
                     let g = GaussianProposal::fit(
                         &mode.pose,
@@ -839,11 +850,13 @@ impl<'a> ContextSlam<'a> {
                         region.log_volume,
                         &self.config.proposal,
                     );
-                    if g.is_none() {
+                    let gain = log_mean_exp(weight_ll.get(..ns).unwrap_or(&[]))
+                        .map(|m| m + region.log_volume);
+                    if g.is_none() || gain.is_none() {
                         self.stats.proposal_failures =
                             self.stats.proposal_failures.saturating_add(1);
                     }
-                    g
+                    g.zip(gain)
                 }
                 Err(e) => {
                     let s = &mut self.stats;
@@ -861,16 +874,16 @@ impl<'a> ContextSlam<'a> {
                 }
             };
             match fitted {
-                Some(g) => {
+                Some((g, gain)) => {
                     let s = &mut self.stats;
                     s.proposal_sigma_x_sum += f64::from(libm::sqrtf(g.covariance.m11));
                     s.proposal_sigma_theta_sum += f64::from(libm::sqrtf(g.covariance.m33));
-                    (g.draw(&mut self.rng), g.log_normalizer)
+                    (g.draw(&mut self.rng), gain)
                 }
                 None => {
                     let x = motion.sample(&x_prev, u, &mut self.rng);
                     let (lz, lo) = objective.log_likelihood(&x);
-                    (x, lz + lo + new_text_ll)
+                    (x, tau * lz + lo + new_text_ll)
                 }
             }
         };
@@ -929,7 +942,7 @@ impl<'a> ContextSlam<'a> {
             };
         }
         if let Some(lw) = self.log_weights.get_mut(k) {
-            *lw += self.config.weight_temperature * log_weight_gain;
+            *lw += log_weight_gain;
         }
         Ok(())
     }

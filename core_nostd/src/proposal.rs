@@ -137,6 +137,26 @@ pub fn sample_offsets(
     n
 }
 
+/// `ln((1/n) Σ exp(v_j))` over the finite values, by log-sum-exp; `None` when none is finite.
+#[must_use]
+pub fn log_mean_exp(values: &[f32]) -> Option<f32> {
+    let max = values
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    if !max.is_finite() {
+        return None;
+    }
+    let sum: f32 = values
+        .iter()
+        .filter(|v| v.is_finite())
+        .map(|v| libm::expf(v - max))
+        .sum();
+    let r = max + libm::logf(sum / values.len().max(1) as f32);
+    r.is_finite().then_some(r)
+}
+
 /// The fitted proposal `N(μ_t, Σ_t)` and `ln n_μ`.
 #[derive(Clone, Copy, Debug)]
 pub struct GaussianProposal {
