@@ -135,7 +135,8 @@ fn from_core(p: &Pose2) -> Pose2d {
 }
 
 /// Builds the core's scan from a CARMEN reading: readings at or beyond the laser's maximum
-/// range are "no return" (CARMEN's convention), the rest are ranges the core validates.
+/// range are "no return" (CARMEN's convention); the rest, NaN and infinities included, are
+/// ranges the core validates (and counts as invalid).
 fn build_scan(
     rec: &LaserRecord,
     settings: &Settings,
@@ -154,7 +155,7 @@ fn build_scan(
     let max_range = rec.max_range.unwrap_or(settings.carmen.flaser_max_range_m);
     readings.clear();
     readings.extend(rec.ranges.iter().map(|&r| {
-        if r >= max_range {
+        if r.is_finite() && r >= max_range {
             BeamReading::NoReturn
         } else {
             BeamReading::Range(r)
