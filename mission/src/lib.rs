@@ -1,6 +1,7 @@
 //! contextslam mission layer: reads recordings, runs the contextSLAM core, writes results.
 
 pub mod atomic_file;
+pub mod bench_logs;
 pub mod carmen;
 pub mod eval;
 pub mod filter_memory;

@@ -25,6 +25,62 @@ enum Command {
     /// Evaluate results.
     #[command(subcommand)]
     Eval(EvalCommand),
+    /// Benchmarks that produce the project's figures.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Map every real log for every seed and evaluate against the ground-truth relations:
+    /// median and worst seed (writes DIR/figures.json and every run's outputs).
+    Logs {
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Directory holding <log>/<log>.clf and <log>/<log>.relations.
+        #[arg(long, default_value = "../shared/data/slam")]
+        data: PathBuf,
+        /// Logs, comma-separated.
+        #[arg(long, default_value = "intel,aces", value_delimiter = ',')]
+        logs: Vec<String>,
+        /// Seeds: a range `1-8` or a list `1,2,5`.
+        #[arg(long, default_value = "1-8")]
+        seeds: String,
+        /// Runs in parallel (default: the machine's cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Number of particles (default: the configuration's).
+        #[arg(long)]
+        particles: Option<u16>,
+        /// Update after this much translation (m), overriding the configuration.
+        #[arg(long)]
+        linear_update: Option<f32>,
+        /// Update after this much rotation (rad), overriding the configuration.
+        #[arg(long)]
+        angular_update: Option<f32>,
+        /// Configuration file (default: config/contextslam.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+/// `1-8` or `1,2,5`.
+fn parse_seeds(s: &str) -> Result<Vec<u64>, String> {
+    let bad = || format!("--seeds: expected a range like 1-8 or a list like 1,2,5, found `{s}`");
+    if let Some((a, b)) = s.split_once('-') {
+        let (a, b): (u64, u64) = (
+            a.trim().parse().map_err(|_| bad())?,
+            b.trim().parse().map_err(|_| bad())?,
+        );
+        if a > b || b - a > 10_000 {
+            return Err(bad());
+        }
+        return Ok((a..=b).collect());
+    }
+    s.split(',')
+        .map(|x| x.trim().parse().map_err(|_| bad()))
+        .collect()
 }
 
 #[derive(Args)]
@@ -74,6 +130,17 @@ enum EvalCommand {
     },
 }
 
+/// Writes a line to stdout; a closed pipe (`contextslam … | head`) is not an error.
+fn out(line: &str) -> Result<(), String> {
+    use std::io::Write;
+    match writeln!(std::io::stdout().lock(), "{line}") {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(format!("cannot write to stdout: {e}"))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Map(a) => {
@@ -88,7 +155,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 skip_bad_lines: a.skip_bad_lines,
             };
             let (_, s) = run_map(&a.log, &a.out, &settings, &options).map_err(|e| e.to_string())?;
-            println!(
+            out(&format!(
                 "{}: {} readings, {} filter updates, {:.1} s of log in {:.2} s ({:.0}x real time), update median {:.2} ms / p95 {:.2} ms, filter memory {:.1} MiB reserved / {:.1} MiB used, peak RSS {}",
                 a.log.display(),
                 s.readings,
@@ -103,10 +170,11 @@ fn run(cli: Cli) -> Result<(), String> {
                 s.peak_rss_bytes
                     .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
                     .unwrap_or_else(|| "n/a".into()),
-            );
-            println!("wrote {}", a.out.display());
+            ))?;
+            out(&format!("wrote {}", a.out.display()))?;
             Ok(())
         }
+        Command::Bench(cmd) => bench(cmd),
         Command::Eval(EvalCommand::Relations {
             trajectory,
             relations,
@@ -116,16 +184,65 @@ fn run(cli: Cli) -> Result<(), String> {
             let r = read_relations(&relations).map_err(|e| e.to_string())?;
             let report = evaluate(&t, &r);
             if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
-                );
+                out(&serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?)?;
             } else {
-                println!("{report}");
+                out(&report.to_string())?;
             }
             Ok(())
         }
     }
+}
+
+fn bench(cmd: BenchCommand) -> Result<(), String> {
+    let BenchCommand::Logs {
+        out: dir,
+        data,
+        logs,
+        seeds,
+        threads,
+        particles,
+        linear_update,
+        angular_update,
+        config,
+    } = cmd;
+    let config = config.unwrap_or_else(default_config_path);
+    let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let seeds = parse_seeds(&seeds)?;
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let threads =
+        threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let base = ReplayOptions {
+        particles,
+        linear_update,
+        angular_update,
+        ..ReplayOptions::default()
+    };
+    let summaries = contextslam_mission::bench_logs::bench_logs(
+        &data, &logs, &seeds, &dir, &settings, &base, threads,
+    )
+    .map_err(|e| e.to_string())?;
+    out(
+        "| log | seeds | median trans. error (m) | worst (m) | median rot. error (deg) | slowest real-time factor |",
+    )?;
+    out("| --- | --- | --- | --- | --- | --- |")?;
+    for s in &summaries {
+        out(&format!(
+            "| {} | {} | {:.4} | {:.4} | {:.3} | {:.0}× |",
+            s.log,
+            s.runs.len(),
+            s.trans_median_m,
+            s.trans_worst_m,
+            s.rot_median_deg,
+            s.real_time_factor_min
+        ))?;
+        let per: Vec<String> = s
+            .runs
+            .iter()
+            .map(|r| format!("{}: {:.4}", r.seed, r.trans_mean_m))
+            .collect();
+        out(&format!("  {} per seed: {}", s.log, per.join(", ")))?;
+    }
+    out(&format!("wrote {}", dir.join("figures.json").display()))
 }
 
 fn main() -> ExitCode {
