@@ -788,8 +788,8 @@ impl<'a> ContextSlam<'a> {
         // Mode search, proposal, sample, weight.
         let mut offsets = [[0.0f32; 3]; MAX_PROPOSAL_SAMPLES];
         let mut sample_ll = [0.0f32; MAX_PROPOSAL_SAMPLES];
-        // The same samples with the scan tempered by τ: for the weight (see `weight_temperature`).
-        let mut weight_ll = [0.0f32; MAX_PROPOSAL_SAMPLES];
+        // The same samples' laser-and-motion part alone, for the weight (see `weight_temperature`).
+        let mut laser_ll = [0.0f32; MAX_PROPOSAL_SAMPLES];
         let tau = self.config.weight_temperature;
         let (x_t, log_weight_gain) = {
             let table = self
@@ -827,10 +827,10 @@ impl<'a> ContextSlam<'a> {
                         sample_offsets(&self.config.proposal, &region, &mut self.rng, &mut offsets);
                     self.stats.sample_evaluations =
                         self.stats.sample_evaluations.saturating_add(ns as u64);
-                    for ((o, ll), wl) in offsets
+                    for ((o, ll), sl) in offsets
                         .iter()
                         .zip(sample_ll.iter_mut())
-                        .zip(weight_ll.iter_mut())
+                        .zip(laser_ll.iter_mut())
                         .take(ns)
                     {
                         let x = Pose2::new(
@@ -840,8 +840,8 @@ impl<'a> ContextSlam<'a> {
                         );
                         let (lz, lo) = objective.log_likelihood(&x);
                         let lm = MotionNoise::log_density(&x, &x_plus, sigmas);
+                        *sl = lz + lm;
                         *ll = lz + lm + lo + new_text_ll;
-                        *wl = tau * (lz + lm) + lo + new_text_ll;
                     }
                     let g = GaussianProposal::fit(
                         &mode.pose,
@@ -850,8 +850,16 @@ impl<'a> ContextSlam<'a> {
                         region.log_volume,
                         &self.config.proposal,
                     );
-                    let gain = log_mean_exp(weight_ll.get(..ns).unwrap_or(&[]))
-                        .map(|m| m + region.log_volume);
+                    // ln W gain = τ · ln ∫ p(z|x) p(x|x', u) dx  +  ln E[p(o|x) | z, x', u]:
+                    // the laser evidence tempered, the text evidence (the expectation of its
+                    // likelihood under the laser posterior, estimated on the same samples) not.
+                    // With log-mean-exp `L`: τ (L(s) + ln V) + L(s + t) − L(s).
+                    let laser = log_mean_exp(laser_ll.get(..ns).unwrap_or(&[]));
+                    let joint = log_mean_exp(sample_ll.get(..ns).unwrap_or(&[]));
+                    let gain = laser
+                        .zip(joint)
+                        .map(|(l, j)| tau * (l + region.log_volume) + (j - l))
+                        .filter(|g| g.is_finite());
                     if g.is_none() || gain.is_none() {
                         self.stats.proposal_failures =
                             self.stats.proposal_failures.saturating_add(1);
