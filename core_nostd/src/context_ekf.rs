@@ -12,11 +12,18 @@ use nalgebra::{Matrix2, Matrix2x3, Vector2};
 
 /// Ranges below this are too close for a bearing to mean anything (m).
 pub const MIN_TEXT_RANGE: f32 = 0.05;
+/// Ranges above this are no camera's (m); the bound keeps `r²` and `1/r²` finite.
+pub const MAX_TEXT_RANGE: f32 = 1000.0;
+/// Range standard deviations accepted (m): outside, `ln det R` or `R⁻¹` leave `f32`'s range.
+pub const SIGMA_RANGE_BOUNDS: (f32, f32) = (1e-4, 1e3);
+/// Bearing standard deviations accepted (rad).
+pub const SIGMA_BEARING_BOUNDS: (f32, f32) = (1e-5, 10.0);
 
 /// A range-bearing measurement with its noise.
 ///
-/// Invariant: range finite and ≥ [`MIN_TEXT_RANGE`], bearing finite, both standard deviations
-/// finite and > 0. Checked by [`RangeBearing::is_valid`].
+/// Invariant: range in [[`MIN_TEXT_RANGE`], [`MAX_TEXT_RANGE`]], bearing finite, the standard
+/// deviations within [`SIGMA_RANGE_BOUNDS`] and [`SIGMA_BEARING_BOUNDS`] (so the likelihood of
+/// any valid measurement is finite). Checked by [`RangeBearing::is_valid`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RangeBearing {
     /// Range (m).
@@ -33,13 +40,11 @@ impl RangeBearing {
     /// True when the type's invariant holds.
     #[must_use]
     pub fn is_valid(&self) -> bool {
-        self.range.is_finite()
-            && self.range >= MIN_TEXT_RANGE
+        let within = |v: f32, (lo, hi): (f32, f32)| v >= lo && v <= hi;
+        within(self.range, (MIN_TEXT_RANGE, MAX_TEXT_RANGE))
             && self.bearing.is_finite()
-            && self.sigma_range.is_finite()
-            && self.sigma_range > 0.0
-            && self.sigma_bearing.is_finite()
-            && self.sigma_bearing > 0.0
+            && within(self.sigma_range, SIGMA_RANGE_BOUNDS)
+            && within(self.sigma_bearing, SIGMA_BEARING_BOUNDS)
     }
 
     /// The measurement noise `R` (Eq. 16).
@@ -258,6 +263,39 @@ mod tests {
             let (h2, _, _) = predict_measurement(lm, &Pose2::new(p[0], p[1], p[2])).unwrap();
             for r in 0..2 {
                 assert!(((h2[r] - h[r]) / e - jp[(r, k)]).abs() < 2e-2);
+            }
+        }
+    }
+
+    proptest! {
+        /// A measurement accepted by `is_valid` has a finite likelihood from a landmark it
+        /// started; extreme noise (1e-12, 1e12) is rejected, not turned into non-finite weights.
+        #[test]
+        fn valid_measurements_have_finite_likelihoods(
+            r in -1.0f32..2000.0, b in -4.0f32..4.0,
+            sr_exp in -12.0f32..12.0, sb_exp in -12.0f32..12.0,
+        ) {
+            let z = RangeBearing {
+                range: r,
+                bearing: b,
+                sigma_range: libm::powf(10.0, sr_exp),
+                sigma_bearing: libm::powf(10.0, sb_exp),
+            };
+            if z.is_valid() {
+                let pose = Pose2::new(1.0, -2.0, 0.5);
+                if let Some(ekf) = ContextEkf::from_observation(&pose, &z, 1e-3) {
+                    prop_assert!(ekf.is_valid());
+                    let moved = Pose2::new(1.3, -1.8, 0.4);
+                    if let Some(inn) = ekf.innovation(&moved, &z) {
+                        prop_assert!(inn.log_likelihood().is_finite());
+                    }
+                }
+            } else {
+                prop_assert!(
+                    !(MIN_TEXT_RANGE..=MAX_TEXT_RANGE).contains(&r)
+                        || !(SIGMA_RANGE_BOUNDS.0..=SIGMA_RANGE_BOUNDS.1).contains(&z.sigma_range)
+                        || !(SIGMA_BEARING_BOUNDS.0..=SIGMA_BEARING_BOUNDS.1).contains(&z.sigma_bearing)
+                );
             }
         }
     }

@@ -121,13 +121,15 @@ impl From<AncestryError> for SlamError {
 /// What one [`ContextSlam::process`] call did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Outcome {
-    /// The first reading: the map was started at the initial pose.
+    /// The first reading: the map was started at the initial pose. Text observations were not
+    /// used: pass them again with the next reading.
     Initialized,
     /// The odometry had not moved past the gates; nothing changed. Text observations were not
     /// used: pass them again with the next reading.
     Skipped,
     /// The odometry step was larger than the configured limit: it was not applied as motion
-    /// (the reference was moved), counted in [`FilterStats::odometry_jumps`].
+    /// (the reference was moved), counted in [`FilterStats::odometry_jumps`]. Text observations
+    /// were not used.
     OdometryJump,
     /// Algorithm 1 ran.
     Updated {
@@ -186,7 +188,7 @@ pub struct FilterStats {
     pub beams_over_capacity: u64,
     /// Text observations offered in updates.
     pub text_observations: u64,
-    /// Text observations with an invalid measurement.
+    /// Text observations with an invalid measurement or odometry, or an empty string.
     pub text_invalid: u64,
     /// Strings longer than `TEXT_MAX_BYTES`, dropped.
     pub text_too_long: u64,
@@ -639,13 +641,22 @@ impl<'a> ContextSlam<'a> {
         let mut count = 0usize;
         for t in texts {
             self.stats.text_observations = self.stats.text_observations.saturating_add(1);
-            if !(t.measurement.is_valid() && t.odometry.is_valid()) {
+            if !(t.measurement.is_valid() && t.odometry.is_valid()) || t.text.is_empty() {
                 self.stats.text_invalid = self.stats.text_invalid.saturating_add(1);
+                continue;
+            }
+            // Full before interning: a dropped observation must not take an interner slot.
+            if count >= out.len() {
+                self.stats.text_over_capacity = self.stats.text_over_capacity.saturating_add(1);
                 continue;
             }
             let id = match self.texts.intern(t.text) {
                 Ok(id) => id,
-                Err(TextError::TooLong { .. } | TextError::Empty) => {
+                Err(TextError::Empty) => {
+                    self.stats.text_invalid = self.stats.text_invalid.saturating_add(1);
+                    continue;
+                }
+                Err(TextError::TooLong { .. }) => {
                     self.stats.text_too_long = self.stats.text_too_long.saturating_add(1);
                     continue;
                 }
