@@ -6,7 +6,7 @@ use contextslam_core::config::{BufferSizes, ConfigError};
 use contextslam_core::context_map::{InternedText, Landmark};
 use contextslam_core::context_slam::Particle;
 use contextslam_core::scan_matcher::MatchPoint;
-use contextslam_core::tile_arena::{TILE_CELLS, Tile, TileRef};
+use contextslam_core::tile_arena::{Tile, TileRef};
 use contextslam_core::{FilterBuffers, SlamConfig};
 use std::mem::size_of;
 
@@ -39,7 +39,9 @@ impl FilterMemory {
         Ok(FilterMemory {
             sizes: s,
             particles_n: n,
-            tiles: vec![[0i8; TILE_CELLS]; s.tiles],
+            // Not `vec![[0; TILE_CELLS]; n]`: that clones the array into every slot, making the
+            // whole reserve resident; zeroed pages stay unmapped until a tile is used.
+            tiles: bytemuck::allocation::zeroed_vec(s.tiles),
             tile_refcounts: vec![0; s.tiles],
             tile_free_list: vec![0; s.tiles],
             tile_tables: vec![TileRef::NONE; s.particle_slots * s.tiles_per_map],
