@@ -3,16 +3,18 @@
 //! The objective is the negative log of the three factors of the proposal's target (Eqs. 5, 9):
 //!
 //! * the scan: every matchable beam endpoint `p_b` (robot frame, weight `w_b`) should land on an
-//!   occupied cell of the smooth, bilinearly interpolated occupancy map `M` (as Hector SLAM
-//!   climbs it): `E_z = λ_z Σ_b w_b · ½ (1 − M(x ⊕ p_b))²`, with `λ_z` the scan's weight (the
+//!   occupied cell of the smooth occupancy map `M` (bilinear on the coarse levels, a cubic
+//!   B-spline on the finest, so the gradient is continuous where Gauss–Newton converges; Hector
+//!   SLAM climbs a bilinear map the same way): `E_z = λ_z Σ_b w_b · ½ (1 − M(x ⊕ p_b))²`, with `λ_z` the scan's weight (the
 //!   beams of one scan are not independent, so their joint log-likelihood is tempered, as
 //!   GMapping's gain does);
 //! * the text: every observation associated with a landmark contributes
 //!   `E_o = λ_o · ½ yᵀ Q⁻¹ y` (Eqs. 15–16) at the pose of its capture time;
 //! * the motion prior around `x_t⁺`: `½ eᵀ Λ e`.
 //!
-//! It is minimised by Levenberg–Marquardt on a coarse-to-fine pyramid of the map (coarse cells
-//! take the largest log-odds of their block, so walls survive). The search fails — and Algorithm
+//! It is minimised by a correlative search (Olson's brute force) on the coarsest level needed
+//! for the prior's width, then Levenberg–Marquardt down a coarse-to-fine pyramid of the map
+//! (coarse cells take the largest log-odds of their block, so walls survive). The search fails — and Algorithm
 //! 1 falls back to the motion model — when too few beams fall on known map, when the result is
 //! not finite, or when it moved further than a stated bound from `x_t⁺`.
 
