@@ -1,9 +1,14 @@
-//! Proves at build time that `contextslam-core` and all its dependencies are `no_std`: this
+//! Proves at build time that `contextslam-core`, `contextslam-hal` and all their dependencies are `no_std`: this
 //! crate is `#![no_std]`, defines the panic handler, and exposes a function that uses the core.
 #![no_std]
 #![forbid(unsafe_code)]
 
 use contextslam_core::geometry::{Pose2, wrap_angle};
+
+/// A stopped base command, from the HAL, so the HAL is compiled in too.
+pub fn stop_is_valid() -> bool {
+    contextslam_hal::VelocityCommand::STOP.is_valid()
+}
 
 /// Uses the core so that it is compiled into the library.
 pub fn compose_and_wrap(a: f32, b: f32) -> f32 {

@@ -1,0 +1,429 @@
+//! People moving by their [`Motion`]: standing, circling (§5.1's dynamic obstacles), or
+//! walking between waypoints with a dwell at each. To the lidar a person is two legs: circles of
+//! `leg_radius`, `leg_spacing` apart across the walking direction, swinging ±[`GAIT_SWING_M`]
+//! along it in an alternating gait while walking.
+
+use crate::raycast::PersonBody;
+use crate::world::{Motion, Person};
+use thiserror::Error;
+
+/// Amplitude of the legs' swing along the walking direction (m).
+pub const GAIT_SWING_M: f32 = 0.15;
+/// Distance walked per full gait cycle (m).
+pub const GAIT_CYCLE_M: f32 = 1.0;
+
+/// A person that cannot be simulated.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum PeopleError {
+    /// A value is non-finite or out of range.
+    #[error("person {index}: {reason}")]
+    BadPerson {
+        /// Index in the world's people.
+        index: usize,
+        /// What is wrong.
+        reason: &'static str,
+    },
+}
+
+/// Where a person is and how their legs stand.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PersonState {
+    /// Body centre `[x, y]` (m).
+    pub position: [f32; 2],
+    /// Walking direction (rad).
+    pub heading: f32,
+    /// True while moving.
+    pub walking: bool,
+    /// The two legs.
+    pub body: PersonBody,
+}
+
+#[derive(Clone, Debug)]
+struct Walker {
+    person: Person,
+    position: [f32; 2],
+    heading: f32,
+    walking: bool,
+    gait_phase: f32,
+    /// Waypoints: the index walked to, and dwell time left at the last one reached.
+    target: usize,
+    dwell_left: f32,
+}
+
+/// All people of a world, advanced together.
+///
+/// Invariant: every person's parameters were validated finite (radii > 0, speeds finite,
+/// waypoint lists non-empty); positions stay finite.
+#[derive(Clone, Debug)]
+pub struct People {
+    walkers: Vec<Walker>,
+    time_s: f64,
+}
+
+fn finite2(p: &[f32; 2]) -> bool {
+    p[0].is_finite() && p[1].is_finite()
+}
+
+impl People {
+    /// People at their starting positions.
+    ///
+    /// # Errors
+    /// [`PeopleError::BadPerson`] for non-finite values, a non-positive leg radius, height or
+    /// circle radius, a negative leg spacing, dwell or walking speed, or no waypoints.
+    pub fn new(people: &[Person]) -> Result<People, PeopleError> {
+        let mut walkers = Vec::with_capacity(people.len());
+        for (index, p) in people.iter().enumerate() {
+            let bad = |reason| PeopleError::BadPerson { index, reason };
+            if !(p.leg_radius.is_finite() && p.leg_radius > 0.0) {
+                return Err(bad("leg_radius must be finite and > 0"));
+            }
+            if !(p.leg_spacing.is_finite() && p.leg_spacing >= 0.0) {
+                return Err(bad("leg_spacing must be finite and ≥ 0"));
+            }
+            if !(p.height.is_finite() && p.height > 0.0) {
+                return Err(bad("height must be finite and > 0"));
+            }
+            let (position, heading, target) = match &p.motion {
+                Motion::Still { at } => {
+                    if !finite2(at) {
+                        return Err(bad("position must be finite"));
+                    }
+                    (*at, 0.0, 0)
+                }
+                Motion::Circle {
+                    center,
+                    radius,
+                    speed,
+                    phase,
+                } => {
+                    if !(finite2(center) && speed.is_finite() && phase.is_finite()) {
+                        return Err(bad("circle values must be finite"));
+                    }
+                    if !(radius.is_finite() && *radius > 0.0) {
+                        return Err(bad("circle radius must be > 0"));
+                    }
+                    let (s, c) = phase.sin_cos();
+                    let heading = phase + speed.signum() * std::f32::consts::FRAC_PI_2;
+                    ([center[0] + radius * c, center[1] + radius * s], heading, 0)
+                }
+                Motion::Waypoints {
+                    points,
+                    speed,
+                    dwell,
+                } => {
+                    let Some(first) = points.first() else {
+                        return Err(bad("waypoints must not be empty"));
+                    };
+                    if !points.iter().all(finite2) {
+                        return Err(bad("waypoints must be finite"));
+                    }
+                    if !(speed.is_finite() && *speed >= 0.0 && dwell.is_finite() && *dwell >= 0.0) {
+                        return Err(bad("speed and dwell must be finite and ≥ 0"));
+                    }
+                    let target = usize::from(points.len() > 1);
+                    let heading = points
+                        .get(target)
+                        .map_or(0.0, |n| (n[1] - first[1]).atan2(n[0] - first[0]));
+                    (*first, heading, target)
+                }
+            };
+            walkers.push(Walker {
+                person: p.clone(),
+                position,
+                heading,
+                walking: false,
+                gait_phase: 0.0,
+                target,
+                dwell_left: 0.0,
+            });
+        }
+        Ok(People {
+            walkers,
+            time_s: 0.0,
+        })
+    }
+
+    /// Number of people.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.walkers.len()
+    }
+
+    /// True when there is nobody.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.walkers.is_empty()
+    }
+
+    /// Advances everyone by `dt` seconds (ignored unless finite and > 0).
+    pub fn advance(&mut self, dt: f32) {
+        if !(dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        self.time_s += f64::from(dt);
+        let t = self.time_s;
+        for w in &mut self.walkers {
+            let before = w.position;
+            match &w.person.motion {
+                Motion::Still { .. } => w.walking = false,
+                Motion::Circle {
+                    center,
+                    radius,
+                    speed,
+                    phase,
+                } => {
+                    // Closed form in f64 of the elapsed time: no drift off the circle.
+                    let ang = f64::from(*phase) + f64::from(*speed) / f64::from(*radius) * t;
+                    let (s, c) = ang.sin_cos();
+                    w.position = [
+                        (f64::from(center[0]) + f64::from(*radius) * c) as f32,
+                        (f64::from(center[1]) + f64::from(*radius) * s) as f32,
+                    ];
+                    w.heading = (ang as f32) + speed.signum() * std::f32::consts::FRAC_PI_2;
+                    w.walking = *speed != 0.0;
+                }
+                Motion::Waypoints {
+                    points,
+                    speed,
+                    dwell,
+                } => {
+                    let mut left = dt;
+                    w.walking = false;
+                    // Bounded: each pass either uses up the time, dwells, or reaches a point.
+                    for _ in 0..(2 * points.len() + 2) {
+                        if left <= 0.0 || points.len() < 2 || *speed <= 0.0 {
+                            break;
+                        }
+                        if w.dwell_left > 0.0 {
+                            let d = w.dwell_left.min(left);
+                            w.dwell_left -= d;
+                            left -= d;
+                            continue;
+                        }
+                        let Some(goal) = points.get(w.target) else {
+                            w.target = 0;
+                            continue;
+                        };
+                        let dx = goal[0] - w.position[0];
+                        let dy = goal[1] - w.position[1];
+                        let dist = dx.hypot(dy);
+                        let reach = speed * left;
+                        w.walking = true;
+                        if dist > reach {
+                            w.heading = dy.atan2(dx);
+                            w.position = [
+                                w.position[0] + dx / dist * reach,
+                                w.position[1] + dy / dist * reach,
+                            ];
+                            left = 0.0;
+                        } else {
+                            if dist > 0.0 {
+                                w.heading = dy.atan2(dx);
+                            }
+                            w.position = *goal;
+                            left -= dist / speed;
+                            w.target = (w.target + 1) % points.len();
+                            w.dwell_left = *dwell;
+                        }
+                    }
+                }
+            }
+            let moved = (w.position[0] - before[0]).hypot(w.position[1] - before[1]);
+            if w.walking {
+                w.gait_phase = (w.gait_phase + moved / GAIT_CYCLE_M * std::f32::consts::TAU)
+                    % std::f32::consts::TAU;
+            } else {
+                w.gait_phase = 0.0;
+            }
+        }
+    }
+
+    /// Seconds simulated so far.
+    #[must_use]
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    fn state_of(w: &Walker) -> PersonState {
+        let (s, c) = w.heading.sin_cos();
+        let half = w.person.leg_spacing * 0.5;
+        let swing = if w.walking {
+            GAIT_SWING_M * w.gait_phase.sin()
+        } else {
+            0.0
+        };
+        let left = [-s * half, c * half];
+        let fwd = [c * swing, s * swing];
+        let p = w.position;
+        PersonState {
+            position: p,
+            heading: w.heading,
+            walking: w.walking,
+            body: PersonBody {
+                legs: [
+                    [p[0] + left[0] + fwd[0], p[1] + left[1] + fwd[1]],
+                    [p[0] - left[0] - fwd[0], p[1] - left[1] - fwd[1]],
+                ],
+                leg_radius: w.person.leg_radius,
+                height: w.person.height,
+            },
+        }
+    }
+
+    /// Person `i`'s state.
+    #[must_use]
+    pub fn state(&self, i: usize) -> Option<PersonState> {
+        self.walkers.get(i).map(People::state_of)
+    }
+
+    /// Everyone's state, in the world's order.
+    pub fn states(&self) -> impl Iterator<Item = PersonState> + '_ {
+        self.walkers.iter().map(People::state_of)
+    }
+
+    /// Everyone's legs, in the world's order (for [`crate::raycast::Scene::set_people`]).
+    pub fn bodies(&self) -> impl Iterator<Item = PersonBody> + '_ {
+        self.states().map(|s| s.body)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn person(motion: Motion) -> Person {
+        Person {
+            motion,
+            leg_radius: 0.06,
+            leg_spacing: 0.25,
+            height: 1.7,
+        }
+    }
+
+    #[test]
+    fn circle_person_stays_on_circle_at_speed() {
+        for speed in [0.7f32, -0.4] {
+            let mut p = People::new(&[person(Motion::Circle {
+                center: [1.0, 2.0],
+                radius: 0.8,
+                speed,
+                phase: 0.3,
+            })])
+            .unwrap();
+            let dt = 0.01;
+            let mut prev = p.state(0).unwrap().position;
+            let mut path = 0.0f32;
+            let mut prev_angle = (prev[1] - 2.0).atan2(prev[0] - 1.0);
+            let mut swept = 0.0f32;
+            for _ in 0..1000 {
+                p.advance(dt);
+                let s = p.state(0).unwrap();
+                let r = (s.position[0] - 1.0).hypot(s.position[1] - 2.0);
+                assert!((r - 0.8).abs() < 1e-4, "off the circle: r = {r}");
+                let step = (s.position[0] - prev[0]).hypot(s.position[1] - prev[1]);
+                assert!(
+                    (step / dt - speed.abs()).abs() < 1e-2,
+                    "speed {}",
+                    step / dt
+                );
+                path += step;
+                let a = (s.position[1] - 2.0).atan2(s.position[0] - 1.0);
+                swept += contextslam_core::geometry::wrap_angle(a - prev_angle);
+                prev_angle = a;
+                prev = s.position;
+                // Legs straddle the body across the heading, spaced as configured (± swing).
+                let [l0, l1] = s.body.legs;
+                let mid = [(l0[0] + l1[0]) / 2.0, (l0[1] + l1[1]) / 2.0];
+                assert!((mid[0] - s.position[0]).abs() < 1e-5);
+                let sep = (l0[0] - l1[0]).hypot(l0[1] - l1[1]);
+                assert!(sep >= 0.25 - 1e-4 && sep <= (0.25f32.powi(2) + 0.09).sqrt() + 1e-4);
+                // Heading is tangent to the circle.
+                let radial = [s.position[0] - 1.0, s.position[1] - 2.0];
+                let h = [s.heading.cos(), s.heading.sin()];
+                assert!((radial[0] * h[0] + radial[1] * h[1]).abs() < 1e-3);
+            }
+            assert!((path - 10.0 * speed.abs()).abs() < 1e-2, "path {path}");
+            // Signed speed: counter-clockwise for positive.
+            assert_eq!(swept.signum(), speed.signum());
+        }
+    }
+
+    #[test]
+    fn gait_swings_legs_while_walking() {
+        let mut p = People::new(&[person(Motion::Circle {
+            center: [0.0, 0.0],
+            radius: 1.0,
+            speed: 1.0,
+            phase: 0.0,
+        })])
+        .unwrap();
+        let mut max_swing = 0.0f32;
+        for _ in 0..200 {
+            p.advance(0.01);
+            let s = p.state(0).unwrap();
+            let [l0, l1] = s.body.legs;
+            let (sn, cs) = s.heading.sin_cos();
+            let along = ((l0[0] - l1[0]) * cs + (l0[1] - l1[1]) * sn) / 2.0;
+            assert!(along.abs() <= GAIT_SWING_M + 1e-4);
+            max_swing = max_swing.max(along.abs());
+        }
+        assert!(max_swing > 0.14, "legs never swung: {max_swing}");
+    }
+
+    #[test]
+    fn waypoints_walk_dwell_and_loop() {
+        let mut p = People::new(&[person(Motion::Waypoints {
+            points: vec![[0.0, 0.0], [2.0, 0.0]],
+            speed: 1.0,
+            dwell: 0.5,
+        })])
+        .unwrap();
+        for _ in 0..100 {
+            p.advance(0.01);
+        }
+        let s = p.state(0).unwrap();
+        assert!((s.position[0] - 1.0).abs() < 1e-3);
+        assert!(s.walking);
+        for _ in 0..120 {
+            p.advance(0.01);
+        }
+        // Reached (2, 0) at t = 2 s, dwells until 2.5 s.
+        let s = p.state(0).unwrap();
+        assert!((s.position[0] - 2.0).abs() < 1e-3 && !s.walking);
+        for _ in 0..130 {
+            p.advance(0.01);
+        }
+        // At 3.5 s: walked 1 m back towards (0, 0).
+        let s = p.state(0).unwrap();
+        assert!((s.position[0] - 1.0).abs() < 2e-2, "{:?}", s.position);
+        // Standing still: legs fixed.
+        let q = People::new(&[person(Motion::Still { at: [3.0, 3.0] })]).unwrap();
+        assert!(!q.state(0).unwrap().walking);
+    }
+
+    #[test]
+    fn bad_people_are_errors() {
+        let bad = [
+            person(Motion::Circle {
+                center: [0.0, 0.0],
+                radius: 0.0,
+                speed: 1.0,
+                phase: 0.0,
+            }),
+            person(Motion::Still {
+                at: [f32::NAN, 0.0],
+            }),
+            person(Motion::Waypoints {
+                points: vec![],
+                speed: 1.0,
+                dwell: 0.0,
+            }),
+        ];
+        for b in bad {
+            assert!(People::new(&[b]).is_err());
+        }
+        let mut p = People::new(&[]).unwrap();
+        p.advance(f32::NAN);
+        assert!(p.is_empty());
+    }
+}
