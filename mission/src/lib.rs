@@ -3,6 +3,7 @@
 pub mod atomic_file;
 pub mod bench_logs;
 pub mod carmen;
+pub mod carmen_writer;
 pub mod eval;
 pub mod filter_memory;
 pub mod log_replay;
@@ -13,5 +14,9 @@ pub mod pose2d;
 pub mod relations;
 pub mod run_stats;
 pub mod settings;
+#[cfg(feature = "sim")]
+pub mod sim_paths;
+#[cfg(feature = "sim")]
+pub mod sim_run;
 pub mod timestamp;
 pub mod tum;

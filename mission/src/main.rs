@@ -28,6 +28,90 @@ enum Command {
     /// Benchmarks that produce the project's figures.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Drive a scripted path in the simulator with contextSLAM running live; write truth,
+    /// estimate, map, the run's CARMEN log and summary.json.
+    #[cfg(feature = "sim")]
+    Sim(SimArgs),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Args)]
+struct SimArgs {
+    /// A built-in world (mixed, dead-ends, loops, circles, store-like, ...) or a world file.
+    #[arg(long)]
+    world: String,
+    /// Scripted path, 0..3.
+    #[arg(long, default_value_t = 0)]
+    path: usize,
+    /// The filter's random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The world's seed (sensor, odometry and people noise), separate from the filter's.
+    #[arg(long, default_value_t = 1)]
+    world_seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Run the same filter without text (the laser-only baseline).
+    #[arg(long)]
+    no_text: bool,
+    /// Range variance of the text camera, σ_r² (m²).
+    #[arg(long, default_value_t = 0.005)]
+    sigma_r2: f32,
+    /// Bearing variance of the text camera, σ_θ² (rad²).
+    #[arg(long, default_value_t = 0.005)]
+    sigma_theta2: f32,
+    /// Stop after this much simulated time (s) if the path is not done.
+    #[arg(long, default_value_t = 1800.0)]
+    max_seconds: f64,
+    /// Number of particles (default: the configuration's).
+    #[arg(long)]
+    particles: Option<u16>,
+    /// Configuration file (default: config/contextslam.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[cfg(feature = "sim")]
+fn sim(a: SimArgs) -> Result<(), String> {
+    use contextslam_mission::sim_run::{SimOptions, run_sim_to_dir};
+    let config = a.config.unwrap_or_else(default_config_path);
+    let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let options = SimOptions {
+        world: a.world,
+        path: a.path,
+        seed: a.seed,
+        world_seed: a.world_seed,
+        text: !a.no_text,
+        sigma_r2: a.sigma_r2,
+        sigma_theta2: a.sigma_theta2,
+        max_seconds: a.max_seconds,
+        particles: a.particles,
+        progress: !a.quiet,
+    };
+    let o = run_sim_to_dir(&settings, &options, &a.out).map_err(|e| e.to_string())?;
+    let s = &o.summary;
+    out(&format!(
+        "{} path {} ({}): path length {:.1} m, driven {:.1} m{}, {} readings, {} updates, {} text sightings, {} collisions; RMSE {:.3} m (odometry {:.3} m); {:.1} s simulated in {:.1} s",
+        s.world,
+        s.path,
+        s.method,
+        s.path_length_m,
+        s.driven_length_m,
+        if s.finished { "" } else { " (time limit)" },
+        s.readings,
+        s.updates,
+        s.text_sightings,
+        s.collisions,
+        s.rmse_m,
+        s.odometry_rmse_m,
+        s.sim_seconds,
+        s.wall_seconds,
+    ))?;
+    out(&format!("wrote {}", a.out.display()))
 }
 
 #[derive(Subcommand)]
@@ -175,6 +259,8 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Bench(cmd) => bench(cmd),
+        #[cfg(feature = "sim")]
+        Command::Sim(a) => sim(a),
         Command::Eval(EvalCommand::Relations {
             trajectory,
             relations,
