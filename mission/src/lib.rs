@@ -18,5 +18,8 @@ pub mod settings;
 pub mod sim_paths;
 #[cfg(feature = "sim")]
 pub mod sim_run;
+#[cfg(feature = "sim")]
+pub mod slam_experiment;
+pub mod slam_experiment_report;
 pub mod timestamp;
 pub mod tum;

@@ -147,6 +147,87 @@ enum BenchCommand {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// The paper's §5.1 experiment: contextSLAM against the same filter without text on the
+    /// four §5.1 worlds × 4 paths × 13 noise settings × 3 repeats (writes DIR/runs.csv,
+    /// summary.json, rmse_boxplot.svg, trajectories_*.png, map_*.png).
+    #[cfg(feature = "sim")]
+    Slam {
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// A smoke subset (one world, path, setting, repeat; 60 simulated seconds) for CI.
+        #[arg(long)]
+        quick: bool,
+        /// Worlds, comma-separated (default: mixed,dead-ends,loops,circles).
+        #[arg(long, value_delimiter = ',')]
+        worlds: Option<Vec<String>>,
+        /// Path indices, comma-separated (default: 0,1,2,3).
+        #[arg(long, value_delimiter = ',')]
+        paths: Option<Vec<usize>>,
+        /// Noise-setting indices 0..=12, comma-separated (default: all 13).
+        #[arg(long, value_delimiter = ',')]
+        settings: Option<Vec<usize>>,
+        /// Repeats (default: 3).
+        #[arg(long)]
+        repeats: Option<u32>,
+        /// Stop each run after this much simulated time (s).
+        #[arg(long)]
+        max_seconds: Option<f64>,
+        /// Runs in parallel (default: the machine's cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Configuration file (default: config/contextslam.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+#[cfg(feature = "sim")]
+#[allow(clippy::too_many_arguments)]
+fn bench_slam(
+    out_dir: PathBuf,
+    quick: bool,
+    worlds: Option<Vec<String>>,
+    paths: Option<Vec<usize>>,
+    settings_idx: Option<Vec<usize>>,
+    repeats: Option<u32>,
+    max_seconds: Option<f64>,
+    threads: Option<usize>,
+    config: Option<PathBuf>,
+) -> Result<(), String> {
+    use contextslam_mission::slam_experiment::{ExperimentPlan, run_experiment};
+    let config = config.unwrap_or_else(default_config_path);
+    let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let threads =
+        threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut plan = if quick {
+        ExperimentPlan::quick(threads)
+    } else {
+        ExperimentPlan::full(threads)
+    };
+    if let Some(w) = worlds {
+        plan.worlds = w;
+    }
+    if let Some(p) = paths {
+        plan.paths = p;
+    }
+    if let Some(s) = settings_idx {
+        plan.settings = s;
+    }
+    if let Some(r) = repeats {
+        plan.repeats = r;
+    }
+    if max_seconds.is_some() {
+        plan.max_seconds = max_seconds;
+    }
+    let result = run_experiment(&settings, &plan, &out_dir, true).map_err(|e| e.to_string())?;
+    out(&result.table)?;
+    out(&format!(
+        "{} runs in {:.0} s wall time; wrote {}",
+        result.rows.len(),
+        result.wall_seconds,
+        out_dir.display()
+    ))
 }
 
 /// `1-8` or `1,2,5`.
@@ -280,17 +361,54 @@ fn run(cli: Cli) -> Result<(), String> {
 }
 
 fn bench(cmd: BenchCommand) -> Result<(), String> {
-    let BenchCommand::Logs {
-        out: dir,
-        data,
-        logs,
-        seeds,
-        threads,
-        particles,
-        linear_update,
-        angular_update,
-        config,
-    } = cmd;
+    let (dir, data, logs, seeds, threads, particles, linear_update, angular_update, config) =
+        match cmd {
+            BenchCommand::Logs {
+                out,
+                data,
+                logs,
+                seeds,
+                threads,
+                particles,
+                linear_update,
+                angular_update,
+                config,
+            } => (
+                out,
+                data,
+                logs,
+                seeds,
+                threads,
+                particles,
+                linear_update,
+                angular_update,
+                config,
+            ),
+            #[cfg(feature = "sim")]
+            BenchCommand::Slam {
+                out,
+                quick,
+                worlds,
+                paths,
+                settings,
+                repeats,
+                max_seconds,
+                threads,
+                config,
+            } => {
+                return bench_slam(
+                    out,
+                    quick,
+                    worlds,
+                    paths,
+                    settings,
+                    repeats,
+                    max_seconds,
+                    threads,
+                    config,
+                );
+            }
+        };
     let config = config.unwrap_or_else(default_config_path);
     let settings = Settings::load(&config).map_err(|e| e.to_string())?;
     let seeds = parse_seeds(&seeds)?;

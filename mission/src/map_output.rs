@@ -121,6 +121,16 @@ impl OccupancyImage {
         path: &Path,
         trajectory: &[(Timestamp, Pose2d)],
     ) -> Result<(), OutputError> {
+        self.write_png_with_paths(path, &[(trajectory, [220, 30, 30])])
+    }
+
+    /// Writes a PNG of the map with several trajectories, each in its colour (RGB), drawn in
+    /// order (the last on top); the first one's start is marked in green.
+    pub fn write_png_with_paths(
+        &self,
+        path: &Path,
+        trajectories: &[ColouredPath<'_>],
+    ) -> Result<(), OutputError> {
         let (w, h) = (self.width, self.height);
         let mut img = image::RgbImage::new(w, h);
         for y in 0..h {
@@ -143,19 +153,22 @@ impl OccupancyImage {
                 img.put_pixel(x as u32, y as u32, c);
             }
         };
-        for pair in trajectory.windows(2) {
-            let (a, b) = (to_px(&pair[0].1), to_px(&pair[1].1));
-            let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 10_000);
-            for s in 0..=steps {
-                let t = s as f64 / steps as f64;
-                plot(
-                    a.0 + t * (b.0 - a.0),
-                    a.1 + t * (b.1 - a.1),
-                    image::Rgb([220, 30, 30]),
-                );
+        for (trajectory, colour) in trajectories {
+            for pair in trajectory.windows(2) {
+                let (a, b) = (to_px(&pair[0].1), to_px(&pair[1].1));
+                let steps =
+                    ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 10_000);
+                for s in 0..=steps {
+                    let t = s as f64 / steps as f64;
+                    plot(
+                        a.0 + t * (b.0 - a.0),
+                        a.1 + t * (b.1 - a.1),
+                        image::Rgb(*colour),
+                    );
+                }
             }
         }
-        if let Some((_, p)) = trajectory.first() {
+        if let Some((_, p)) = trajectories.first().and_then(|t| t.0.first()) {
             let (cx, cy) = to_px(p);
             for dy in -3..=3 {
                 for dx in -3..=3 {
@@ -170,6 +183,9 @@ impl OccupancyImage {
         write_atomic_png(path, &img)
     }
 }
+
+/// A trajectory to draw and its colour (RGB).
+pub type ColouredPath<'a> = (&'a [(Timestamp, Pose2d)], [u8; 3]);
 
 /// Encodes an RGB image as PNG and writes it atomically.
 pub fn write_atomic_png(path: &Path, img: &image::RgbImage) -> Result<(), OutputError> {
