@@ -70,6 +70,10 @@ struct SimArgs {
     /// Configuration file (default: config/contextslam.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Simulator configuration file: rates, robot, odometry noise, sensors, faults
+    /// (default: config/sim.toml).
+    #[arg(long, value_name = "FILE")]
+    sim_config: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -77,9 +81,10 @@ struct SimArgs {
 
 #[cfg(feature = "sim")]
 fn sim(a: SimArgs) -> Result<(), String> {
-    use contextslam_mission::sim_run::{SimOptions, run_sim_to_dir};
+    use contextslam_mission::sim_run::{SimOptions, load_sim_config, run_sim_to_dir_with};
     let config = a.config.unwrap_or_else(default_config_path);
     let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let sim_config = load_sim_config(a.sim_config.as_deref()).map_err(|e| e.to_string())?;
     let options = SimOptions {
         world: a.world,
         path: a.path,
@@ -92,7 +97,8 @@ fn sim(a: SimArgs) -> Result<(), String> {
         particles: a.particles,
         progress: !a.quiet,
     };
-    let o = run_sim_to_dir(&settings, &options, &a.out).map_err(|e| e.to_string())?;
+    let o =
+        run_sim_to_dir_with(&settings, &sim_config, &options, &a.out).map_err(|e| e.to_string())?;
     let s = &o.summary;
     out(&format!(
         "{} path {} ({}): path length {:.1} m, driven {:.1} m{}, {} readings, {} updates, {} text sightings, {} collisions; RMSE {:.3} m (odometry {:.3} m); {:.1} s simulated in {:.1} s",

@@ -75,6 +75,23 @@ pub fn default_config_path() -> PathBuf {
         .join(DEFAULT_CONFIG)
 }
 
+/// The simulator's configuration file (rates, robot, odometry noise, sensors, faults: the
+/// experiment's, the same for every world), relative to the workspace root.
+pub const DEFAULT_SIM_CONFIG: &str = "config/sim.toml";
+
+/// The workspace's simulator configuration file, found from the current directory or,
+/// failing that, from where this crate was built.
+#[must_use]
+pub fn default_sim_config_path() -> PathBuf {
+    let local = PathBuf::from(DEFAULT_SIM_CONFIG);
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(DEFAULT_SIM_CONFIG)
+}
+
 impl Settings {
     /// Reads and validates a configuration file.
     pub fn load(path: &Path) -> Result<Settings, SettingsError> {
@@ -128,6 +145,11 @@ mod tests {
 
     fn committed() -> String {
         std::fs::read_to_string(default_config_path()).expect("committed config")
+    }
+
+    #[test]
+    fn default_sim_config_path_finds_the_committed_file() {
+        assert!(default_sim_config_path().is_file());
     }
 
     #[test]

@@ -9,6 +9,10 @@
 //! Outputs: `truth.tum`, `estimate.tum` (the final best particle's path, one pose per laser
 //! reading), `map.pgm`/`map.yaml`/`map.png`, `run.clf` (the run's odometry and laser as a
 //! CARMEN log) and `summary.json` (RMSE of Eq. (21), path length, collisions, counts, times).
+//!
+//! The simulator's rates, robot, odometry noise and sensors come from a configuration file,
+//! by default the committed `config/sim.toml` ([`default_sim_config_path`]), the same for
+//! every world; only the text camera's σ's are set per run, from [`SimOptions`].
 
 use crate::atomic_file::{OutputError, write_atomic};
 use crate::carmen_writer::CarmenLog;
@@ -17,7 +21,7 @@ use crate::log_replay::describe;
 use crate::map_output::OccupancyImage;
 use crate::odometry_sync::interpolate;
 use crate::pose2d::{Pose2d, normalize_angle};
-use crate::settings::Settings;
+use crate::settings::{Settings, default_sim_config_path};
 use crate::sim_paths::{PathError, ScriptedPath, polyline_length, scripted_path};
 use crate::timestamp::Timestamp;
 use crate::tum::write_tum;
@@ -27,8 +31,9 @@ use contextslam_core::context_map::TextObservation;
 use contextslam_core::{BeamReading, ContextSlam, LaserScan, Outcome, Pose2, SlamError};
 use contextslam_hal::{DifferentialBase, Lidar, TextCamera, TextSighting, VelocityCommand};
 use contextslam_sim::builtin_worlds;
-use contextslam_sim::sensors::{PaperCameraConfig, TextCameraModel};
+use contextslam_sim::sensors::TextCameraModel;
 use contextslam_sim::sim::{Sim, SimConfig, SimError};
+use contextslam_sim::sim_config_file::SimConfigError;
 use contextslam_sim::world::World;
 use contextslam_sim::world_file::WorldError;
 use serde::Serialize;
@@ -104,6 +109,14 @@ pub enum SimRunError {
         /// What it must be.
         reason: &'static str,
     },
+    /// The simulator's configuration file could not be read or is invalid (boxed: large).
+    #[error(transparent)]
+    SimConfig(Box<SimConfigError>),
+    /// The simulator's configuration has a text camera model other than §5.1's.
+    #[error(
+        "the simulator configuration's text camera must be §5.1's model (`[text_camera.paper]`): its σ's are set by --sigma-r2 and --sigma-theta2"
+    )]
+    TextModel,
     /// The simulator could not be built.
     #[error("world `{world}`: the simulator cannot be built: {source}")]
     Sim {
@@ -413,11 +426,35 @@ fn device(device: &'static str, time: i64, e: impl std::fmt::Debug) -> SimRunErr
     }
 }
 
-/// Runs one simulation (no files written; see [`run_sim_to_dir`]).
+/// Reads and validates the simulator configuration at `path`, or the committed
+/// `config/sim.toml` ([`default_sim_config_path`]) when `None`.
+///
+/// # Errors
+/// [`SimRunError::SimConfig`].
+pub fn load_sim_config(path: Option<&Path>) -> Result<SimConfig, SimRunError> {
+    let path = path.map_or_else(default_sim_config_path, Path::to_path_buf);
+    SimConfig::load(&path).map_err(|e| SimRunError::SimConfig(Box::new(e)))
+}
+
+/// Runs one simulation with the committed simulator configuration (no files written; see
+/// [`run_sim_to_dir`]; [`run_sim_with`] takes the configuration).
 ///
 /// # Errors
 /// [`SimRunError`].
 pub fn run_sim(settings: &Settings, options: &SimOptions) -> Result<SimOutput, SimRunError> {
+    let sim_config = load_sim_config(None)?;
+    run_sim_with(settings, &sim_config, options)
+}
+
+/// Runs one simulation with `sim_config` (its text camera's σ's replaced by the options').
+///
+/// # Errors
+/// [`SimRunError`].
+pub fn run_sim_with(
+    settings: &Settings,
+    sim_config: &SimConfig,
+    options: &SimOptions,
+) -> Result<SimOutput, SimRunError> {
     positive("--sigma-r2", f64::from(options.sigma_r2))?;
     positive("--sigma-theta2", f64::from(options.sigma_theta2))?;
     positive("--max-seconds", options.max_seconds)?;
@@ -429,13 +466,15 @@ pub fn run_sim(settings: &Settings, options: &SimOptions) -> Result<SimOutput, S
     settings.slam.validate().map_err(SimRunError::Config)?;
     let path = scripted_path(&world, options.path)?;
 
+    let TextCameraModel::Paper(camera) = sim_config.text_camera else {
+        return Err(SimRunError::TextModel);
+    };
+    let mut camera = camera;
+    camera.sigma_range = options.sigma_r2.sqrt();
+    camera.sigma_bearing = options.sigma_theta2.sqrt();
     let config = SimConfig {
-        text_camera: TextCameraModel::Paper(PaperCameraConfig {
-            sigma_range: options.sigma_r2.sqrt(),
-            sigma_bearing: options.sigma_theta2.sqrt(),
-            ..PaperCameraConfig::default()
-        }),
-        ..SimConfig::default()
+        text_camera: TextCameraModel::Paper(camera),
+        ..*sim_config
     };
     let mut sim =
         Sim::new(&world, config, options.world_seed).map_err(|source| SimRunError::Sim {
@@ -725,7 +764,8 @@ fn geometry_beams(sim: &Sim) -> usize {
     sim.config().lidar.beams
 }
 
-/// Runs one simulation and writes every output into `out_dir` (created if missing).
+/// Runs one simulation with the committed simulator configuration and writes every output
+/// into `out_dir` (created if missing).
 ///
 /// # Errors
 /// [`SimRunError`].
@@ -734,11 +774,26 @@ pub fn run_sim_to_dir(
     options: &SimOptions,
     out_dir: &Path,
 ) -> Result<SimOutput, SimRunError> {
+    let sim_config = load_sim_config(None)?;
+    run_sim_to_dir_with(settings, &sim_config, options, out_dir)
+}
+
+/// Runs one simulation with `sim_config` and writes every output into `out_dir` (created if
+/// missing).
+///
+/// # Errors
+/// [`SimRunError`].
+pub fn run_sim_to_dir_with(
+    settings: &Settings,
+    sim_config: &SimConfig,
+    options: &SimOptions,
+    out_dir: &Path,
+) -> Result<SimOutput, SimRunError> {
     std::fs::create_dir_all(out_dir).map_err(|source| SimRunError::OutDir {
         path: out_dir.display().to_string(),
         source,
     })?;
-    let out = run_sim(settings, options)?;
+    let out = run_sim_with(settings, sim_config, options)?;
     write_tum(&out_dir.join("truth.tum"), &out.truth)?;
     write_tum(&out_dir.join("estimate.tum"), &out.estimate)?;
     if let Some(map) = &out.map {
@@ -754,6 +809,30 @@ pub fn run_sim_to_dir(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn default_sim_config_is_the_code_default() {
+        let c = load_sim_config(None).expect("config/sim.toml");
+        assert_eq!(c, SimConfig::default());
+    }
+
+    #[test]
+    fn bad_sim_config_file_is_a_typed_error() {
+        let e = load_sim_config(Some(Path::new("/nonexistent/sim.toml"))).err();
+        assert!(matches!(e, Some(SimRunError::SimConfig(_))), "{e:?}");
+        assert!(e.is_some_and(|e| e.to_string().contains("/nonexistent/sim.toml")));
+    }
+
+    #[test]
+    fn sim_needs_the_paper_text_model() {
+        let config = SimConfig {
+            text_camera: TextCameraModel::Legibility(Default::default()),
+            ..SimConfig::default()
+        };
+        let settings = Settings::load(&crate::settings::default_config_path()).expect("config");
+        let e = run_sim_with(&settings, &config, &SimOptions::default()).err();
+        assert!(matches!(e, Some(SimRunError::TextModel)), "{e:?}");
+    }
 
     #[test]
     fn odometry_history_interpolates() {

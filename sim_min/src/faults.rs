@@ -9,6 +9,7 @@
 
 use contextslam_core::laser_scan::BeamReading;
 use contextslam_core::rng::SlamRng;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// A fault configuration that cannot be used.
@@ -31,7 +32,8 @@ pub enum FaultError {
 }
 
 /// What to inject. All probabilities default to 0 (no faults).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct FaultConfig {
     /// Probability that a scan is lost entirely.
     pub lidar_dropout_p: f32,

@@ -14,6 +14,7 @@ pub mod raycast;
 pub mod robot;
 pub mod sensors;
 pub mod sim;
+pub mod sim_config_file;
 pub mod store_generator;
 pub mod world;
 pub mod world_file;

@@ -7,6 +7,7 @@ use crate::raycast::{HitKind, RayFilter, Scene};
 use contextslam_core::geometry::{Pose2, wrap_angle};
 use contextslam_core::rng::SlamRng;
 use contextslam_hal::VelocityCommand;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// A robot configuration that cannot be used.
@@ -35,7 +36,8 @@ pub const CONTACT_MARGIN_M: f32 = 0.02;
 ///
 /// `rot1` and `rot2` noise have variance `α1·rot² + α2·trans²`, `trans` noise
 /// `α3·trans² + α4·(rot1² + rot2²)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct OdometryNoise {
     /// Rotation variance from rotation (rad²/rad²).
     pub alpha1: f32,
@@ -61,7 +63,8 @@ impl Default for OdometryNoise {
 }
 
 /// Limits and size of the robot.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct RobotConfig {
     /// Maximum forward/backward speed (m/s).
     pub max_linear_mps: f32,

@@ -20,6 +20,7 @@ use contextslam_core::context_map::TEXT_MAX_BYTES;
 use contextslam_core::geometry::{Pose2, wrap_angle};
 use contextslam_core::laser_scan::{BeamReading, ScanGeometry};
 use contextslam_core::rng::SlamRng;
+use serde::{Deserialize, Serialize};
 use std::f32::consts::PI;
 use thiserror::Error;
 
@@ -97,7 +98,8 @@ pub fn range_bearing(pose: &Pose2, point: [f32; 2]) -> (f32, f32) {
 // Lidar
 
 /// A 2D lidar.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct LidarConfig {
     /// Number of beams.
     pub beams: usize,
@@ -366,7 +368,8 @@ pub fn text_targets(world: &World) -> Result<Vec<TextTarget>, SensorError> {
 
 /// §5.1's camera: a string is seen when within `max_range_m` and `half_angle_rad` of the
 /// heading, and the line of sight from the camera to it is clear.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct PaperCameraConfig {
     /// Range limit (m).
     pub max_range_m: f32,
@@ -394,7 +397,8 @@ impl Default for PaperCameraConfig {
 }
 
 /// A pinhole camera that reads letters covering enough pixels.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct LegibilityCameraConfig {
     /// Horizontal field of view (rad).
     pub hfov_rad: f32,
@@ -450,7 +454,8 @@ impl LegibilityCameraConfig {
 }
 
 /// Which text model a camera uses.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub enum TextCameraModel {
     /// §5.1's range-and-angle cone.
     Paper(PaperCameraConfig),
@@ -495,12 +500,14 @@ impl TextCameraModel {
                     c.hfov_rad > 0.0 && c.hfov_rad < 3.0,
                     "must be in (0, 3)",
                 )?;
-                if c.width_px == 0 || c.height_px == 0 {
-                    return Err(SensorError::BadValue {
-                        field: "width_px/height_px",
-                        value: 0.0,
-                        reason: "must be > 0",
-                    });
+                for (field, px) in [("width_px", c.width_px), ("height_px", c.height_px)] {
+                    if px == 0 {
+                        return Err(SensorError::BadValue {
+                            field,
+                            value: 0.0,
+                            reason: "must be > 0",
+                        });
+                    }
                 }
                 check(
                     "pitch_rad",
@@ -732,7 +739,8 @@ pub fn tag_targets(world: &World) -> Result<Vec<TagTarget>, SensorError> {
 }
 
 /// The tag camera.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct TagCameraConfig {
     /// Range limit (m).
     pub max_range_m: f32,

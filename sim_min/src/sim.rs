@@ -24,6 +24,7 @@ use contextslam_hal::{
     Clock, DifferentialBase, Lidar, OdometrySample, Polled, ScanHeader, TagCamera, TagSighting,
     TextCamera, TextSighting, VelocityCommand,
 };
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use thiserror::Error;
 
@@ -78,8 +79,10 @@ pub enum SimDeviceError {
     InvalidCommand,
 }
 
-/// Rates, devices and faults.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Rates, devices and faults. The experiment's values are committed in `config/sim.toml`
+/// (read by [`SimConfig::load`]); they equal these defaults.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
 pub struct SimConfig {
     /// Physics step (µs).
     pub physics_dt_us: i64,
@@ -103,7 +106,8 @@ pub struct SimConfig {
     pub faults: FaultConfig,
     /// Most camera sightings held between polls (per camera).
     pub camera_queue: usize,
-    /// Start pose; `None` is the world's home.
+    /// Start pose; `None` (the key left out) is the world's home.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start: Option<Pose2>,
 }
 
@@ -123,6 +127,36 @@ impl Default for SimConfig {
             camera_queue: 256,
             start: None,
         }
+    }
+}
+
+impl SimConfig {
+    /// Checks the periods, the physics step and the camera queue bound (the devices check
+    /// their own fields).
+    ///
+    /// # Errors
+    /// [`SimError::BadTiming`] or [`SimError::BadQueue`] for the first bad one.
+    pub(crate) fn check_timing(&self) -> Result<(), SimError> {
+        for (field, value) in [
+            ("lidar_period_us", self.lidar_period_us),
+            ("text_camera_period_us", self.text_camera_period_us),
+            ("tag_camera_period_us", self.tag_camera_period_us),
+            ("odometry_period_us", self.odometry_period_us),
+        ] {
+            if value < 1 {
+                return Err(SimError::BadTiming { field, value });
+            }
+        }
+        if !(1..=1_000_000).contains(&self.physics_dt_us) {
+            return Err(SimError::BadTiming {
+                field: "physics_dt_us",
+                value: self.physics_dt_us,
+            });
+        }
+        if self.camera_queue == 0 {
+            return Err(SimError::BadQueue);
+        }
+        Ok(())
     }
 }
 
@@ -194,25 +228,7 @@ impl Sim {
     /// # Errors
     /// [`SimError`] for bad world content or configuration.
     pub fn new(world: &World, config: SimConfig, world_seed: u64) -> Result<Sim, SimError> {
-        for (field, value) in [
-            ("lidar_period_us", config.lidar_period_us),
-            ("text_camera_period_us", config.text_camera_period_us),
-            ("tag_camera_period_us", config.tag_camera_period_us),
-            ("odometry_period_us", config.odometry_period_us),
-        ] {
-            if value < 1 {
-                return Err(SimError::BadTiming { field, value });
-            }
-        }
-        if !(1..=1_000_000).contains(&config.physics_dt_us) {
-            return Err(SimError::BadTiming {
-                field: "physics_dt_us",
-                value: config.physics_dt_us,
-            });
-        }
-        if config.camera_queue == 0 {
-            return Err(SimError::BadQueue);
-        }
+        config.check_timing()?;
         let start = config
             .start
             .unwrap_or(Pose2::new(world.home[0], world.home[1], world.home[2]));

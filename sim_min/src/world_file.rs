@@ -2,7 +2,8 @@
 //!
 //! Every error names where it came from (the file, or `builtin:<name>`), and for the TOML
 //! the line, the column and the key path (`shelves[3].size`), found from the parser's byte
-//! spans.
+//! spans. The span helpers are shared with the simulator's configuration file
+//! (`sim_config_file`).
 
 use std::path::Path;
 
@@ -86,7 +87,7 @@ pub enum WorldError {
     },
 }
 
-fn location(line: Option<usize>, column: Option<usize>) -> String {
+pub(crate) fn location(line: Option<usize>, column: Option<usize>) -> String {
     match (line, column) {
         (Some(l), Some(c)) => format!(":{l}:{c}"),
         (Some(l), None) => format!(":{l}"),
@@ -94,7 +95,7 @@ fn location(line: Option<usize>, column: Option<usize>) -> String {
     }
 }
 
-fn key_prefix(key: &Option<String>) -> String {
+pub(crate) fn key_prefix(key: &Option<String>) -> String {
     match key {
         Some(k) if !k.is_empty() => format!("{k}: "),
         _ => String::new(),
@@ -254,12 +255,13 @@ fn parse_path(text: &str) -> Vec<Step> {
     steps
 }
 
-fn parse_error(
-    origin: &str,
+/// Where a TOML error points in `text`: the 1-based line and column of its span, and the key
+/// path there when the parsed `root` is known.
+pub(crate) fn error_position(
     text: &str,
     root: Option<&DeTable<'_>>,
     e: &toml::de::Error,
-) -> WorldError {
+) -> (Option<usize>, Option<usize>, Option<String>) {
     let span = e.span();
     let (line, column) = match &span {
         Some(s) => {
@@ -272,6 +274,22 @@ fn parse_error(
         (Some(r), Some(s)) => path_at(r, s.clone()),
         _ => None,
     };
+    (line, column, key)
+}
+
+/// The 1-based line of the key at `path` (`shelves[3].size`; or of the deepest part of it
+/// that exists) in `text`, parsed as `root`.
+pub(crate) fn line_of_key(text: &str, root: &DeTable<'_>, path: &str) -> Option<usize> {
+    offset_of(root, &parse_path(path)).map(|o| line_column(text, o).0)
+}
+
+fn parse_error(
+    origin: &str,
+    text: &str,
+    root: Option<&DeTable<'_>>,
+    e: &toml::de::Error,
+) -> WorldError {
+    let (line, column, key) = error_position(text, root, e);
     WorldError::Parse {
         origin: origin.to_owned(),
         line,
@@ -303,11 +321,11 @@ impl World {
                 ..
             }) => {
                 let path = if item == "world" {
-                    parse_path(&field)
+                    field.clone()
                 } else {
-                    parse_path(&format!("{item}.{field}"))
+                    format!("{item}.{field}")
                 };
-                let line = offset_of(root.get_ref(), &path).map(|o| line_column(text, o).0);
+                let line = line_of_key(text, root.get_ref(), &path);
                 Err(WorldError::Invalid {
                     origin,
                     item,
