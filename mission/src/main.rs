@@ -185,6 +185,9 @@ enum BenchCommand {
         /// Configuration file (default: config/contextslam.toml).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// The simulator's parameters (default: config/sim.toml).
+        #[arg(long)]
+        sim_config: Option<PathBuf>,
     },
 }
 
@@ -200,6 +203,7 @@ fn bench_slam(
     max_seconds: Option<f64>,
     threads: Option<usize>,
     config: Option<PathBuf>,
+    sim_config: Option<PathBuf>,
 ) -> Result<(), String> {
     use contextslam_mission::slam_experiment::{ExperimentPlan, run_experiment};
     let config = config.unwrap_or_else(default_config_path);
@@ -226,6 +230,7 @@ fn bench_slam(
     if max_seconds.is_some() {
         plan.max_seconds = max_seconds;
     }
+    plan.sim_config = sim_config;
     let result = run_experiment(&settings, &plan, &out_dir, true).map_err(|e| e.to_string())?;
     out(&result.table)?;
     out(&format!(
@@ -401,6 +406,7 @@ fn bench(cmd: BenchCommand) -> Result<(), String> {
                 max_seconds,
                 threads,
                 config,
+                sim_config,
             } => {
                 return bench_slam(
                     out,
@@ -412,6 +418,7 @@ fn bench(cmd: BenchCommand) -> Result<(), String> {
                     max_seconds,
                     threads,
                     config,
+                    sim_config,
                 );
             }
         };

@@ -10,11 +10,12 @@
 use crate::atomic_file::OutputError;
 use crate::settings::Settings;
 use crate::sim_paths::PATHS;
-use crate::sim_run::{SimOptions, SimOutput, SimRunError, run_sim};
+use crate::sim_run::{SimOptions, SimOutput, SimRunError, load_sim_config, run_sim_with};
 use crate::slam_experiment_report::{
     Method, ReportError, RunRow, box_plot_svg, print_table, summarize, write_runs_csv,
     write_summary_json,
 };
+use contextslam_sim::sim::SimConfig;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -51,6 +52,8 @@ pub struct ExperimentPlan {
     pub max_seconds: Option<f64>,
     /// Runs in parallel.
     pub threads: usize,
+    /// The simulator's parameters (`None`: the committed `config/sim.toml`).
+    pub sim_config: Option<PathBuf>,
 }
 
 impl ExperimentPlan {
@@ -64,6 +67,7 @@ impl ExperimentPlan {
             repeats: 3,
             max_seconds: None,
             threads,
+            sim_config: None,
         }
     }
 
@@ -78,6 +82,7 @@ impl ExperimentPlan {
             repeats: 1,
             max_seconds: Some(60.0),
             threads,
+            sim_config: None,
         }
     }
 
@@ -169,6 +174,9 @@ pub enum ExperimentError {
     /// Writing the report.
     #[error(transparent)]
     Report(#[from] ReportError),
+    /// The simulator's configuration file.
+    #[error(transparent)]
+    SimConfig(Box<SimRunError>),
 }
 
 /// One job's row, with the whole run kept when it feeds a figure.
@@ -205,6 +213,8 @@ pub fn run_experiment(
     if cells.is_empty() {
         return Err(ExperimentError::Empty);
     }
+    let sim_config = load_sim_config(plan.sim_config.as_deref())
+        .map_err(|e| ExperimentError::SimConfig(Box::new(e)))?;
     std::fs::create_dir_all(out).map_err(|source| ExperimentError::OutDir {
         path: out.display().to_string(),
         source,
@@ -237,7 +247,7 @@ pub fn run_experiment(
                         break;
                     };
                     let cell = &cells[ci];
-                    let r = run_one(settings, plan, cell, method, &all);
+                    let r = run_one(settings, &sim_config, plan, cell, method, &all);
                     // Keep whole outputs only for the figure runs (first path/setting/repeat).
                     let r = r.map(|(row, output)| {
                         let keep = cell.path == plan.paths[0]
@@ -289,6 +299,7 @@ pub fn run_experiment(
 
 fn run_one(
     settings: &Settings,
+    sim_config: &SimConfig,
     plan: &ExperimentPlan,
     cell: &Cell,
     method: Method,
@@ -308,14 +319,15 @@ fn run_one(
         particles: None,
         progress: false,
     };
-    let output = run_sim(settings, &options).map_err(|source| ExperimentError::Run {
-        world: cell.world.clone(),
-        path: cell.path,
-        setting: cell.setting,
-        repeat: cell.repeat,
-        method: method.as_str(),
-        source: Box::new(source),
-    })?;
+    let output =
+        run_sim_with(settings, sim_config, &options).map_err(|source| ExperimentError::Run {
+            world: cell.world.clone(),
+            path: cell.path,
+            setting: cell.setting,
+            repeat: cell.repeat,
+            method: method.as_str(),
+            source: Box::new(source),
+        })?;
     let s = &output.summary;
     let row = RunRow {
         world: cell.world.clone(),
