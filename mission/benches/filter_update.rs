@@ -25,12 +25,10 @@
 // A benchmark may stop on a setup error (missing log, bad configuration, diverged replay).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use contextslam_core::{
-    BeamReading, ContextSlam, LaserScan, Outcome, Pose2, ScanGeometry, SlamError,
-};
-use contextslam_mission::carmen::{CarmenReader, LaserRecord};
+use contextslam_core::{ContextSlam, LaserScan, Outcome, Pose2, SlamError};
+use contextslam_mission::carmen::CarmenReader;
 use contextslam_mission::filter_memory::FilterMemory;
-use contextslam_mission::log_replay::{MAX_BEAMS, describe};
+use contextslam_mission::log_replay::{MAX_BEAMS, build_scan, describe};
 use contextslam_mission::odometry_sync::OdometrySync;
 use contextslam_mission::pose2d::Pose2d;
 use contextslam_mission::settings::{Settings, default_config_path};
@@ -63,44 +61,6 @@ fn to_core(p: &Pose2d) -> Pose2 {
     Pose2::new(p.x as f32, p.y as f32, p.theta as f32)
 }
 
-/// The core's scan of a CARMEN reading, as `log_replay`'s private `build_scan` makes it:
-/// readings at or beyond the laser's maximum range are "no return".
-fn build_scan(rec: &LaserRecord, settings: &Settings) -> Box<LaserScan<MAX_BEAMS>> {
-    assert!(
-        rec.ranges.len() <= MAX_BEAMS.min(usize::from(settings.slam.capacity.beams)),
-        "{LOG}:{}: {} beams is more than the replay accepts",
-        rec.line,
-        rec.ranges.len()
-    );
-    let max_range = rec.max_range.unwrap_or(settings.carmen.flaser_max_range_m);
-    let readings: Vec<BeamReading> = rec
-        .ranges
-        .iter()
-        .map(|&r| {
-            if r >= max_range {
-                BeamReading::NoReturn
-            } else {
-                BeamReading::Range(r)
-            }
-        })
-        .collect();
-    let geometry = ScanGeometry {
-        angle_min: rec.angle_min,
-        angle_increment: rec.angle_increment,
-        min_range: settings.carmen.min_range_m,
-        max_range,
-        sensor_pose: to_core(&rec.laser_offset),
-    };
-    let scan = LaserScan::new(
-        contextslam_core::Timestamp(rec.ipc_timestamp.0),
-        geometry,
-        &readings,
-        None,
-    )
-    .unwrap_or_else(|e| panic!("{LOG}:{}: bad scan geometry: {e:?}", rec.line));
-    Box::new(scan)
-}
-
 /// The first `READINGS` laser readings of the log, with their odometry at their own time.
 fn load_readings(settings: &Settings) -> Vec<Reading> {
     assert!(
@@ -109,13 +69,15 @@ fn load_readings(settings: &Settings) -> Vec<Reading> {
          (expected at ../shared/data/slam/intel/intel.clf from the workspace root)"
     );
     let reader = CarmenReader::open(Path::new(LOG)).unwrap_or_else(|e| panic!("{e}"));
+    let mut scratch = Vec::new();
     let readings: Vec<Reading> = OdometrySync::new(reader, settings.carmen.interpolate_odometry)
         .take(READINGS)
         .map(|r| {
             let rec = r.unwrap_or_else(|e| panic!("{e}"));
             Reading {
                 line: rec.line,
-                scan: build_scan(&rec, settings),
+                scan: build_scan(&rec, settings, &mut scratch, LOG)
+                    .unwrap_or_else(|e| panic!("{e}")),
                 odometry: to_core(&rec.odometry),
             }
         })

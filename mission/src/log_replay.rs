@@ -136,8 +136,8 @@ fn from_core(p: &Pose2) -> Pose2d {
 
 /// Builds the core's scan from a CARMEN reading: readings at or beyond the laser's maximum
 /// range are "no return" (CARMEN's convention); the rest, NaN and infinities included, are
-/// ranges the core validates (and counts as invalid).
-fn build_scan(
+/// ranges the core validates (and counts as invalid). `readings` is scratch space, reused.
+pub fn build_scan(
     rec: &LaserRecord,
     settings: &Settings,
     readings: &mut Vec<BeamReading>,
