@@ -124,120 +124,116 @@ fn sim(a: SimArgs) -> Result<(), String> {
 enum BenchCommand {
     /// Map every real log for every seed and evaluate against the ground-truth relations:
     /// median and worst seed (writes DIR/figures.json and every run's outputs).
-    Logs {
-        /// Output directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// Directory holding <log>/<log>.clf and <log>/<log>.relations.
-        #[arg(long, default_value = "../shared/data/slam")]
-        data: PathBuf,
-        /// Logs, comma-separated.
-        #[arg(long, default_value = "intel,aces", value_delimiter = ',')]
-        logs: Vec<String>,
-        /// Seeds: a range `1-8` or a list `1,2,5`.
-        #[arg(long, default_value = "1-8")]
-        seeds: String,
-        /// Runs in parallel (default: the machine's cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Number of particles (default: the configuration's).
-        #[arg(long)]
-        particles: Option<u16>,
-        /// Update after this much translation (m), overriding the configuration.
-        #[arg(long)]
-        linear_update: Option<f32>,
-        /// Update after this much rotation (rad), overriding the configuration.
-        #[arg(long)]
-        angular_update: Option<f32>,
-        /// Configuration file (default: config/contextslam.toml).
-        #[arg(long)]
-        config: Option<PathBuf>,
-    },
+    Logs(BenchLogsArgs),
     /// The paper's §5.1 experiment: contextSLAM against the same filter without text on the
     /// four §5.1 worlds × 4 paths × 13 noise settings × 3 repeats (writes DIR/runs.csv,
     /// summary.json, rmse_boxplot.svg, trajectories_*.png, map_*.png).
     #[cfg(feature = "sim")]
-    Slam {
-        /// Output directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// A smoke subset (one world, path, setting, repeat; 60 simulated seconds) for CI.
-        #[arg(long)]
-        quick: bool,
-        /// Worlds, comma-separated (default: mixed,dead-ends,loops,circles).
-        #[arg(long, value_delimiter = ',')]
-        worlds: Option<Vec<String>>,
-        /// Path indices, comma-separated (default: 0,1,2,3).
-        #[arg(long, value_delimiter = ',')]
-        paths: Option<Vec<usize>>,
-        /// Noise-setting indices 0..=12, comma-separated (default: all 13).
-        #[arg(long, value_delimiter = ',')]
-        settings: Option<Vec<usize>>,
-        /// Repeats (default: 3).
-        #[arg(long)]
-        repeats: Option<u32>,
-        /// Stop each run after this much simulated time (s).
-        #[arg(long)]
-        max_seconds: Option<f64>,
-        /// Runs in parallel (default: the machine's cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Configuration file (default: config/contextslam.toml).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// The simulator's parameters (default: config/sim.toml).
-        #[arg(long)]
-        sim_config: Option<PathBuf>,
-    },
+    Slam(BenchSlamArgs),
+}
+
+#[derive(Args)]
+struct BenchLogsArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Directory holding <log>/<log>.clf and <log>/<log>.relations.
+    #[arg(long, default_value = "../shared/data/slam")]
+    data: PathBuf,
+    /// Logs, comma-separated.
+    #[arg(long, default_value = "intel,aces", value_delimiter = ',')]
+    logs: Vec<String>,
+    /// Seeds: a range `1-8` or a list `1,2,5`.
+    #[arg(long, default_value = "1-8")]
+    seeds: String,
+    /// Runs in parallel (default: the machine's cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Number of particles (default: the configuration's).
+    #[arg(long)]
+    particles: Option<u16>,
+    /// Update after this much translation (m), overriding the configuration.
+    #[arg(long)]
+    linear_update: Option<f32>,
+    /// Update after this much rotation (rad), overriding the configuration.
+    #[arg(long)]
+    angular_update: Option<f32>,
+    /// Configuration file (default: config/contextslam.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 #[cfg(feature = "sim")]
-#[allow(clippy::too_many_arguments)]
-fn bench_slam(
-    out_dir: PathBuf,
+#[derive(Args)]
+struct BenchSlamArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// A smoke subset (one world, path, setting, repeat; 60 simulated seconds) for CI.
+    #[arg(long)]
     quick: bool,
+    /// Worlds, comma-separated (default: mixed,dead-ends,loops,circles).
+    #[arg(long, value_delimiter = ',')]
     worlds: Option<Vec<String>>,
+    /// Path indices, comma-separated (default: 0,1,2,3).
+    #[arg(long, value_delimiter = ',')]
     paths: Option<Vec<usize>>,
-    settings_idx: Option<Vec<usize>>,
+    /// Noise-setting indices 0..=12, comma-separated (default: all 13).
+    #[arg(long, value_delimiter = ',')]
+    settings: Option<Vec<usize>>,
+    /// Repeats (default: 3).
+    #[arg(long)]
     repeats: Option<u32>,
+    /// Stop each run after this much simulated time (s).
+    #[arg(long)]
     max_seconds: Option<f64>,
+    /// Runs in parallel (default: the machine's cores).
+    #[arg(long)]
     threads: Option<usize>,
+    /// Configuration file (default: config/contextslam.toml).
+    #[arg(long)]
     config: Option<PathBuf>,
+    /// The simulator's parameters (default: config/sim.toml).
+    #[arg(long)]
     sim_config: Option<PathBuf>,
-) -> Result<(), String> {
+}
+
+#[cfg(feature = "sim")]
+fn bench_slam(a: BenchSlamArgs) -> Result<(), String> {
     use contextslam_mission::slam_experiment::{ExperimentPlan, run_experiment};
-    let config = config.unwrap_or_else(default_config_path);
+    let config = a.config.unwrap_or_else(default_config_path);
     let settings = Settings::load(&config).map_err(|e| e.to_string())?;
-    let threads =
-        threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let mut plan = if quick {
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut plan = if a.quick {
         ExperimentPlan::quick(threads)
     } else {
         ExperimentPlan::full(threads)
     };
-    if let Some(w) = worlds {
+    if let Some(w) = a.worlds {
         plan.worlds = w;
     }
-    if let Some(p) = paths {
+    if let Some(p) = a.paths {
         plan.paths = p;
     }
-    if let Some(s) = settings_idx {
+    if let Some(s) = a.settings {
         plan.settings = s;
     }
-    if let Some(r) = repeats {
+    if let Some(r) = a.repeats {
         plan.repeats = r;
     }
-    if max_seconds.is_some() {
-        plan.max_seconds = max_seconds;
+    if a.max_seconds.is_some() {
+        plan.max_seconds = a.max_seconds;
     }
-    plan.sim_config = sim_config;
-    let result = run_experiment(&settings, &plan, &out_dir, true).map_err(|e| e.to_string())?;
+    plan.sim_config = a.sim_config;
+    let result = run_experiment(&settings, &plan, &a.out, true).map_err(|e| e.to_string())?;
     out(&result.table)?;
     out(&format!(
         "{} runs in {:.0} s wall time; wrote {}",
         result.rows.len(),
         result.wall_seconds,
-        out_dir.display()
+        a.out.display()
     ))
 }
 
@@ -372,56 +368,25 @@ fn run(cli: Cli) -> Result<(), String> {
 }
 
 fn bench(cmd: BenchCommand) -> Result<(), String> {
-    let (dir, data, logs, seeds, threads, particles, linear_update, angular_update, config) =
-        match cmd {
-            BenchCommand::Logs {
-                out,
-                data,
-                logs,
-                seeds,
-                threads,
-                particles,
-                linear_update,
-                angular_update,
-                config,
-            } => (
-                out,
-                data,
-                logs,
-                seeds,
-                threads,
-                particles,
-                linear_update,
-                angular_update,
-                config,
-            ),
-            #[cfg(feature = "sim")]
-            BenchCommand::Slam {
-                out,
-                quick,
-                worlds,
-                paths,
-                settings,
-                repeats,
-                max_seconds,
-                threads,
-                config,
-                sim_config,
-            } => {
-                return bench_slam(
-                    out,
-                    quick,
-                    worlds,
-                    paths,
-                    settings,
-                    repeats,
-                    max_seconds,
-                    threads,
-                    config,
-                    sim_config,
-                );
-            }
-        };
+    match cmd {
+        BenchCommand::Logs(a) => bench_logs(a),
+        #[cfg(feature = "sim")]
+        BenchCommand::Slam(a) => bench_slam(a),
+    }
+}
+
+fn bench_logs(a: BenchLogsArgs) -> Result<(), String> {
+    let BenchLogsArgs {
+        out: dir,
+        data,
+        logs,
+        seeds,
+        threads,
+        particles,
+        linear_update,
+        angular_update,
+        config,
+    } = a;
     let config = config.unwrap_or_else(default_config_path);
     let settings = Settings::load(&config).map_err(|e| e.to_string())?;
     let seeds = parse_seeds(&seeds)?;
