@@ -350,17 +350,9 @@ fn random_text(rng: &mut SlamRng) -> String {
 fn decorate(name: &str, layout: Layout, seed: u64) -> Result<World, WorldError> {
     let [w, h] = PAPER_WORLD_SIZE;
     let mut world = World {
-        format_version: FORMAT_VERSION,
-        name: name.to_owned(),
-        bounds: [0.0, 0.0, w, h],
-        home: layout.home,
         walls: layout.walls,
-        shelves: Vec::new(),
         pillars: layout.pillars,
-        signs: Vec::new(),
-        tags: Vec::new(),
-        posters: Vec::new(),
-        people: Vec::new(),
+        ..World::empty(name, [0.0, 0.0, w, h], layout.home)
     };
     let mut rng = SlamRng::from_seed(seed);
     let free =

@@ -804,23 +804,11 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::{FORMAT_VERSION, Pillar, Shelf, Wall};
+    use crate::world::{Pillar, Shelf, Wall};
     use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
     fn empty() -> World {
-        World {
-            format_version: FORMAT_VERSION,
-            name: "t".into(),
-            bounds: [-10.0, -10.0, 10.0, 10.0],
-            home: [0.0, 0.0, 0.0],
-            walls: vec![],
-            shelves: vec![],
-            pillars: vec![],
-            signs: vec![],
-            tags: vec![],
-            posters: vec![],
-            people: vec![],
-        }
+        World::empty("t", [-10.0, -10.0, 10.0, 10.0], [0.0, 0.0, 0.0])
     }
 
     fn wall(a: [f32; 2], b: [f32; 2], height: f32) -> Wall {

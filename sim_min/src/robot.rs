@@ -448,21 +448,12 @@ impl Odometer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::{FORMAT_VERSION, Wall, World};
+    use crate::world::{Wall, World};
 
     fn world(walls: Vec<Wall>) -> World {
         World {
-            format_version: FORMAT_VERSION,
-            name: "t".into(),
-            bounds: [-10.0, -10.0, 10.0, 10.0],
-            home: [0.0, 0.0, 0.0],
             walls,
-            shelves: vec![],
-            pillars: vec![],
-            signs: vec![],
-            tags: vec![],
-            posters: vec![],
-            people: vec![],
+            ..World::empty("t", [-10.0, -10.0, 10.0, 10.0], [0.0, 0.0, 0.0])
         }
     }
 

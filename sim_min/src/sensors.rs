@@ -885,24 +885,10 @@ impl TagCameraSensor {
 mod tests {
     use super::*;
     use crate::raycast::{HitKind, PersonBody};
-    use crate::world::{
-        FORMAT_VERSION, Motion, Person, Pillar, Poster, ProductTag, Shelf, Sign, Wall,
-    };
+    use crate::world::{Motion, Person, Pillar, Poster, ProductTag, Shelf, Sign, Wall};
 
     fn empty() -> World {
-        World {
-            format_version: FORMAT_VERSION,
-            name: "t".into(),
-            bounds: [-20.0, -20.0, 20.0, 20.0],
-            home: [0.0, 0.0, 0.0],
-            walls: vec![],
-            shelves: vec![],
-            pillars: vec![],
-            signs: vec![],
-            tags: vec![],
-            posters: vec![],
-            people: vec![],
-        }
+        World::empty("t", [-20.0, -20.0, 20.0, 20.0], [0.0, 0.0, 0.0])
     }
 
     fn poster(at: [f32; 2], facing: f32, text: &str) -> Poster {

@@ -15,7 +15,7 @@ use crate::sensors::{
     BeamTruth, LidarConfig, LidarSensor, SensorError, TagCameraConfig, TagCameraSensor,
     TagObservation, TagTarget, TextCameraModel, TextCameraSensor, TextObservation, TextTarget,
 };
-use crate::world::{FORMAT_VERSION, Motion, Person, Poster, Shelf, Wall, World};
+use crate::world::{Motion, Person, Poster, Shelf, Wall, World};
 use contextslam_core::geometry::Pose2;
 use contextslam_core::laser_scan::{BeamReading, ScanGeometry};
 use contextslam_core::rng::SlamRng;
@@ -642,17 +642,11 @@ pub fn benchmark_world(seed: u64) -> World {
         });
     }
     World {
-        format_version: FORMAT_VERSION,
-        name: "benchmark".into(),
-        bounds: [0.0, 0.0, w, h],
-        home: [1.2, 1.5, 0.0],
         walls,
         shelves,
-        pillars: vec![],
-        signs: vec![],
-        tags: vec![],
         posters,
         people,
+        ..World::empty("benchmark", [0.0, 0.0, w, h], [1.2, 1.5, 0.0])
     }
 }
 

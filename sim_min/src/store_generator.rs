@@ -26,8 +26,8 @@ use std::collections::VecDeque;
 use contextslam_core::rng::SlamRng;
 
 use crate::world::{
-    FORMAT_VERSION, Motion, Person, Poster, ProductTag, Shelf, ShelfFace, Sign, TEXT_MAX_BYTES,
-    Wall, World, WorldError, point_segment_distance,
+    Motion, Person, Poster, ProductTag, Shelf, ShelfFace, Sign, TEXT_MAX_BYTES, Wall, World,
+    WorldError, point_segment_distance,
 };
 
 /// A product category and a few products in it.
@@ -421,19 +421,11 @@ pub fn generate_store(params: &StoreParams, seed: u64) -> Result<World, WorldErr
     let length = mm(params.length());
     let y0 = params.front_depth;
     let y1 = params.front_depth + params.shelf_length;
-    let mut world = World {
-        format_version: FORMAT_VERSION,
-        name: params.name.clone(),
-        bounds: [0.0, 0.0, width, length],
-        home: [mm(0.5 * width), mm(0.4 * params.front_depth), FRAC_PI_2],
-        walls: Vec::new(),
-        shelves: Vec::new(),
-        pillars: Vec::new(),
-        signs: Vec::new(),
-        tags: Vec::new(),
-        posters: Vec::new(),
-        people: Vec::new(),
-    };
+    let mut world = World::empty(
+        &params.name,
+        [0.0, 0.0, width, length],
+        [mm(0.5 * width), mm(0.4 * params.front_depth), FRAC_PI_2],
+    );
     let corners = [[0.0, 0.0], [width, 0.0], [width, length], [0.0, length]];
     for i in 0..4 {
         world.walls.push(Wall {

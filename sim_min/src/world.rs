@@ -580,6 +580,24 @@ impl Motion {
 }
 
 impl World {
+    /// A world of the current format with nothing in it: `name`, `bounds`, `home`.
+    #[must_use]
+    pub fn empty(name: &str, bounds: [f32; 4], home: [f32; 3]) -> World {
+        World {
+            format_version: FORMAT_VERSION,
+            name: name.to_owned(),
+            bounds,
+            home,
+            walls: Vec::new(),
+            shelves: Vec::new(),
+            pillars: Vec::new(),
+            signs: Vec::new(),
+            tags: Vec::new(),
+            posters: Vec::new(),
+            people: Vec::new(),
+        }
+    }
+
     /// The shelf a tag names, if exactly one shelf has that id.
     #[must_use]
     pub fn shelf_by_id(&self, id: &str) -> Option<&Shelf> {
