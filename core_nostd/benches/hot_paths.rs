@@ -138,6 +138,7 @@ fn bench_matcher(c: &mut Criterion) {
         search_sigmas: 3.0,
         search_min_xy_m: 0.0,
         search_min_theta_rad: 0.0,
+        max_incidence_rad: core::f32::consts::FRAC_PI_2,
         max_range_m: 25.0,
     };
     let obj = Objective {

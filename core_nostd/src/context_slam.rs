@@ -601,19 +601,22 @@ impl<'a> ContextSlam<'a> {
             .saturating_add(u64::from(c.weights_clamped));
     }
 
-    /// Copies the scan's matchable beams (hits within the usable range, weight > 0) into the
-    /// point buffer as robot-frame endpoints. Returns how many.
+    /// Copies the scan's matchable beams (hits within the usable range, weight > 0, not at
+    /// grazing incidence when `matcher.max_incidence_rad` asks for that) into the point buffer
+    /// as robot-frame endpoints. Returns how many.
     fn prepare_points<const N: usize>(&mut self, scan: &LaserScan<N>) -> usize {
         let o = scan.origin();
-        let max_r = self
-            .config
-            .matcher
-            .max_range_m
-            .min(self.config.grid.max_usable_range_m);
+        let m = &self.config.matcher;
+        let max_r = m.max_range_m.min(self.config.grid.max_usable_range_m);
         let mut count = 0usize;
         let mut over = 0u64;
-        for b in scan.beams() {
-            if b.class != BeamClass::Hit || b.range > max_r || b.weight <= 0.0 {
+        let min_gap = 2.0 * self.config.grid.resolution_m;
+        for (i, b) in scan.beams().enumerate() {
+            if b.class != BeamClass::Hit
+                || b.range > max_r
+                || b.weight <= 0.0
+                || scan.is_grazing(i, min_gap, m.max_incidence_rad)
+            {
                 continue;
             }
             match self.points.get_mut(count) {

@@ -256,6 +256,48 @@ impl<const N: usize> LaserScan<N> {
         (0..self.len).filter_map(|i| self.beam(i))
     }
 
+    /// Robot-frame endpoint of beam `i` when it is a hit.
+    #[must_use]
+    pub fn hit_point(&self, i: usize) -> Option<[f32; 2]> {
+        let b = self.beam(i)?;
+        if b.class != BeamClass::Hit {
+            return None;
+        }
+        let o = self.origin();
+        Some([o[0] + b.range * b.dir[0], o[1] + b.range * b.dir[1]])
+    }
+
+    /// True when hit `i` struck its surface at grazing incidence: on both sides, the next
+    /// beam's endpoint lies more than `min_gap` (m) away, in a direction within
+    /// `π/2 − max_incidence` of the beam's own (the surface runs nearly along the beam). The
+    /// endpoints of such beams are spread far apart along the surface, so the map they build
+    /// is a dotted line of hits with unknown gaps between; matching them rewards the pose that
+    /// puts the new endpoints back on the old dots — the pose that has not moved. LOAM (Zhang
+    /// and Singh, 2014) excludes such points for the same reason. A beam at an edge (one
+    /// neighbour on the same surface, the other far behind) is not grazing; a hit without hit
+    /// neighbours on both sides is not either.
+    #[must_use]
+    pub fn is_grazing(&self, i: usize, min_gap: f32, max_incidence: f32) -> bool {
+        let (Some(p), Some(b)) = (self.hit_point(i), self.beam(i)) else {
+            return false;
+        };
+        // π/2 (or more, or NaN) asks for nothing to be grazing.
+        if max_incidence.is_nan() || max_incidence >= core::f32::consts::FRAC_PI_2 {
+            return false;
+        }
+        let limit = libm::sinf(max_incidence);
+        let side = |j: Option<usize>| {
+            let Some(q) = j.and_then(|j| self.hit_point(j)) else {
+                return false;
+            };
+            let t = [q[0] - p[0], q[1] - p[1]];
+            let len = libm::hypotf(t[0], t[1]);
+            // sin of the incidence angle (beam against the surface normal) = |cos(beam, tangent)|.
+            len > min_gap && libm::fabsf(b.dir[0] * t[0] + b.dir[1] * t[1]) > limit * len
+        };
+        side(i.checked_sub(1)) && side(i.checked_add(1))
+    }
+
     /// Sensor origin in the robot frame.
     #[must_use]
     pub fn origin(&self) -> [f32; 2] {
@@ -363,7 +405,72 @@ mod tests {
         );
     }
 
+    /// 181 beams over −90°…90° at 1° (beam 90 points along +x), ranges from `range_at(θ)`.
+    fn scan_of(range_at: impl Fn(f32) -> Option<f32>) -> LaserScan<181> {
+        let g = geometry();
+        let r: std::vec::Vec<BeamReading> = (0..181)
+            .map(|i| {
+                let th = g.angle_min + i as f32 * g.angle_increment;
+                range_at(th).map_or(BeamReading::NoReturn, BeamReading::Range)
+            })
+            .collect();
+        LaserScan::new(Timestamp(0), g, &r, None).unwrap()
+    }
+
+    const MAX_INCIDENCE: f32 = 75.0 * core::f32::consts::PI / 180.0;
+
+    #[test]
+    fn grazing_hits_on_a_side_wall_are_found_and_steep_ones_kept() {
+        // A corridor wall 1.2 m to the left, parallel to the beam at 0°: incidence 90° − θ.
+        let s = scan_of(|th| (th > 0.0).then(|| 1.2 / libm::sinf(th)));
+        for i in 94..180 {
+            let th_deg = i as f32 - 90.0;
+            let grazing = s.is_grazing(i, 0.1, MAX_INCIDENCE);
+            if th_deg <= 13.0 {
+                assert!(grazing, "beam at {th_deg}° (incidence {}°)", 90.0 - th_deg);
+            } else if th_deg >= 17.0 {
+                assert!(!grazing, "beam at {th_deg}° (incidence {}°)", 90.0 - th_deg);
+            }
+        }
+    }
+
+    #[test]
+    fn a_far_wall_faced_squarely_is_not_grazing() {
+        // A wall 20 m ahead: neighbours 35 cm apart, but across the beam.
+        let s = scan_of(|th| (libm::fabsf(th) < 1.0).then(|| 20.0 / libm::cosf(th)));
+        for i in 35..146 {
+            assert!(!s.is_grazing(i, 0.1, MAX_INCIDENCE), "beam {i}");
+        }
+    }
+
+    #[test]
+    fn an_edge_in_front_of_a_far_wall_is_not_grazing() {
+        // A box 1 m ahead covering −10°…10°, a wall at 10 m behind it.
+        let s = scan_of(|th| Some(if libm::fabsf(th) <= 0.175 { 1.0 } else { 10.0 }));
+        for i in 0..181 {
+            let th = (i as f32 - 90.0).abs();
+            if (9.0..=11.0).contains(&th) {
+                assert!(!s.is_grazing(i, 0.1, MAX_INCIDENCE), "beam {i} at the edge");
+            }
+        }
+    }
+
     proptest! {
+        #[test]
+        fn grazing_needs_a_hit_between_two_hits(
+            raw in proptest::collection::vec(proptest::num::f32::ANY, 0..64),
+            i in 0usize..70,
+            gap in proptest::num::f32::ANY,
+            inc in proptest::num::f32::ANY,
+        ) {
+            let readings: std::vec::Vec<BeamReading> = raw.iter().map(|&r| BeamReading::Range(r)).collect();
+            let s = LaserScan::<64>::new(Timestamp(1), geometry(), &readings, None).unwrap();
+            let hit = |j: Option<usize>| j.and_then(|j| s.beam(j)).is_some_and(|b| b.class == BeamClass::Hit);
+            if s.is_grazing(i, gap, inc) {
+                prop_assert!(hit(Some(i)) && hit(i.checked_sub(1)) && hit(i.checked_add(1)));
+            }
+        }
+
         #[test]
         fn any_readings_give_a_valid_scan(
             raw in proptest::collection::vec(proptest::num::f32::ANY, 0..64),

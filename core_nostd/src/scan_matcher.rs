@@ -81,6 +81,15 @@ pub struct MatcherParams {
     /// of the previous scans ends — and pull the match back toward the known part of the wall,
     /// a lag that adds up along every corridor.
     pub max_range_m: f32,
+    /// Hits whose incidence on their surface exceeds this (rad from the normal, judged from the
+    /// neighbouring endpoints; see `LaserScan::is_grazing`) and whose neighbours land more
+    /// than two cells away are not matched (they are still mapped); π/2 matches every hit.
+    ///
+    /// Measured trade (README, "Corner-poor corridors"): at 75° a corridor three times the
+    /// lidar's reach no longer makes the filter diverge (23 m → 1.06 m RMSE with text), and
+    /// Intel gains (median 0.055 → 0.040 m), but ACES loses (0.039 → 0.085 m) and at GMapping's
+    /// 1 m gates three Intel seeds of eight diverge; so the committed configuration keeps π/2.
+    pub max_incidence_rad: f32,
 }
 
 impl MatcherParams {
@@ -103,6 +112,8 @@ impl MatcherParams {
             && self.search_min_xy_m >= 0.0
             && self.search_min_theta_rad.is_finite()
             && self.search_min_theta_rad >= 0.0
+            && self.max_incidence_rad > 0.0
+            && self.max_incidence_rad <= core::f32::consts::FRAC_PI_2
     }
 }
 
@@ -573,6 +584,7 @@ mod tests {
             search_sigmas: 3.0,
             search_min_xy_m: 0.0,
             search_min_theta_rad: 0.0,
+            max_incidence_rad: core::f32::consts::FRAC_PI_2,
             max_range_m: 20.0,
         }
     }
