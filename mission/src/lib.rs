@@ -6,11 +6,14 @@ pub mod carmen;
 pub mod carmen_writer;
 pub mod eval;
 pub mod filter_memory;
+#[cfg(feature = "sim")]
+pub mod leg_training;
 pub mod log_replay;
 pub mod map_command;
 pub mod map_output;
 pub mod odometry_sync;
 pub mod pose2d;
+pub mod random_forest;
 pub mod relations;
 pub mod run_stats;
 pub mod settings;

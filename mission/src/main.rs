@@ -32,6 +32,36 @@ enum Command {
     /// estimate, map, the run's CARMEN log and summary.json.
     #[cfg(feature = "sim")]
     Sim(SimArgs),
+    /// Train a model from simulated data.
+    #[cfg(feature = "sim")]
+    #[command(subcommand)]
+    Train(TrainCommand),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Subcommand)]
+enum TrainCommand {
+    /// The leg detector's random forest: labelled scans from the built-in worlds with people,
+    /// trained on some world seeds, validated on held-out seeds and a held-out people model;
+    /// writes the core's model file and DIR/report.json.
+    Legs(TrainLegsArgs),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Args)]
+struct TrainLegsArgs {
+    /// Output directory for report.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// The model file to write (the core's generated source).
+    #[arg(long, default_value = "core_nostd/src/leg_model.rs")]
+    model: PathBuf,
+    /// Scans per world and seed.
+    #[arg(long, default_value_t = 200)]
+    scans: usize,
+    /// Simulator configuration (its lidar) (default: config/sim.toml).
+    #[arg(long, value_name = "FILE")]
+    sim_config: Option<PathBuf>,
 }
 
 #[cfg(feature = "sim")]
@@ -77,6 +107,9 @@ struct SimArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Feed the filter the raw scans, without the leg detector's weights.
+    #[arg(long)]
+    no_legs: bool,
 }
 
 #[cfg(feature = "sim")]
@@ -96,6 +129,7 @@ fn sim(a: SimArgs) -> Result<(), String> {
         max_seconds: a.max_seconds,
         particles: a.particles,
         progress: !a.quiet,
+        legs: !a.no_legs,
     };
     let o =
         run_sim_to_dir_with(&settings, &sim_config, &options, &a.out).map_err(|e| e.to_string())?;
@@ -349,6 +383,8 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Bench(cmd) => bench(cmd),
         #[cfg(feature = "sim")]
         Command::Sim(a) => sim(a),
+        #[cfg(feature = "sim")]
+        Command::Train(TrainCommand::Legs(a)) => train_legs(a),
         Command::Eval(EvalCommand::Relations {
             trajectory,
             relations,
@@ -365,6 +401,34 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
     }
+}
+
+#[cfg(feature = "sim")]
+fn train_legs(a: TrainLegsArgs) -> Result<(), String> {
+    use contextslam_mission::leg_training::{TrainOptions, train_legs, write_outputs};
+    let sim_config = contextslam_mission::sim_run::load_sim_config(a.sim_config.as_deref())
+        .map_err(|e| e.to_string())?;
+    let options = TrainOptions {
+        scans_per_world: a.scans,
+        ..TrainOptions::default()
+    };
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let (forest, report) = train_legs(&options, sim_config.lidar).map_err(|e| e.to_string())?;
+    let command = format!(
+        "contextslam train legs --out DIR --scans {}{}",
+        a.scans,
+        a.sim_config
+            .as_ref()
+            .map(|p| format!(" --sim-config {}", p.display()))
+            .unwrap_or_default()
+    );
+    write_outputs(&a.model, &a.out, &forest, &report, &command).map_err(|e| e.to_string())?;
+    out(&serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?)?;
+    out(&format!(
+        "wrote {} and {}",
+        a.model.display(),
+        a.out.join("report.json").display()
+    ))
 }
 
 fn bench(cmd: BenchCommand) -> Result<(), String> {

@@ -28,6 +28,10 @@ use crate::tum::write_tum;
 use contextslam_core::config::ConfigError;
 use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::context_map::TextObservation;
+use contextslam_core::leg_detector::{
+    ClusterParams, ClusterSet, MAX_CLUSTERS, beam_weights, classify, cluster_scan,
+};
+use contextslam_core::leg_model;
 use contextslam_core::{BeamReading, ContextSlam, LaserScan, Outcome, Pose2, SlamError};
 use contextslam_hal::{DifferentialBase, Lidar, TextCamera, TextSighting, VelocityCommand};
 use contextslam_sim::builtin_worlds;
@@ -69,6 +73,9 @@ pub struct SimOptions {
     pub particles: Option<u16>,
     /// Draw a progress bar.
     pub progress: bool,
+    /// Weight every scan by the leg detector (Obstacle Detection, §3.3) before the filter, so
+    /// people neither enter the map nor pull the pose; false feeds the raw scan.
+    pub legs: bool,
 }
 
 impl Default for SimOptions {
@@ -84,6 +91,7 @@ impl Default for SimOptions {
             max_seconds: 1800.0,
             particles: None,
             progress: false,
+            legs: true,
         }
     }
 }
@@ -198,6 +206,14 @@ pub struct SimSummary {
     pub updates: u32,
     /// Text sightings received from the camera.
     pub text_sightings: usize,
+    /// Whether the leg detector weighted the scans.
+    pub legs: bool,
+    /// Beams the leg detector weighted below ½ (taken for people), over all scans.
+    pub dynamic_beams: u64,
+    /// Of the beams that really hit a person, how many were weighted below ½.
+    pub person_beams_caught: u64,
+    /// Beams that really hit a person, over all scans.
+    pub person_beams: u64,
     /// Landmarks of the final best particle.
     pub landmarks: usize,
     /// Simulated time (s).
@@ -525,6 +541,15 @@ pub fn run_sim_with(
     let mut anchor = to_d(&start);
     let mut last_odom = anchor;
     let mut text_sightings = 0usize;
+    let leg_forest = leg_model::forest().map_err(|e| SimRunError::Filter {
+        time: Timestamp(0),
+        message: format!("the committed leg model is invalid: {e:?}"),
+    })?;
+    let leg_params = ClusterParams::default();
+    let mut leg_set = ClusterSet::new();
+    let mut leg_probs = [0.0f32; MAX_CLUSTERS];
+    let mut leg_weights = vec![1.0f32; MAX_BEAMS];
+    let (mut dynamic_beams, mut person_beams, mut person_beams_caught) = (0u64, 0u64, 0u64);
     let mut finished = false;
     let mut last_odom_sample: Option<(i64, Pose2d)> = None;
     let control_period_us = 50_000;
@@ -613,13 +638,32 @@ pub fn run_sim_with(
         front_clear = front_clearance(&geometry, beams);
         let odo = history.at(t).unwrap_or(last_odom);
         log.robot_laser(Timestamp(t), &geometry, beams, &odo);
-        let scan =
+        let mut scan =
             LaserScan::<MAX_BEAMS>::new(header.stamp, geometry, beams, None).map_err(|e| {
                 SimRunError::Filter {
                     time: Timestamp(t),
                     message: format!("bad scan: {e:?}"),
                 }
             })?;
+        if options.legs {
+            cluster_scan(&scan, &leg_params, &mut leg_set);
+            classify(&leg_forest, &leg_set, &mut leg_probs);
+            let n = scan.len().min(leg_weights.len());
+            beam_weights(&scan, &leg_set, &leg_probs, &mut leg_weights);
+            let w = leg_weights.get(..n).unwrap_or(&[]);
+            scan.set_weights(w).map_err(|e| SimRunError::Filter {
+                time: Timestamp(t),
+                message: format!("bad leg weights: {e:?}"),
+            })?;
+            let truth = sim.last_scan_truth();
+            for (i, &wi) in w.iter().enumerate() {
+                let person = truth.get(i).is_some_and(|b| b.person().is_some());
+                let dynamic = wi < 0.5;
+                dynamic_beams += u64::from(dynamic);
+                person_beams += u64::from(person);
+                person_beams_caught += u64::from(dynamic && person);
+            }
+        }
         let texts: Vec<TextObservation<'_>> = pending
             .iter()
             .map(|p| TextObservation {
@@ -724,6 +768,10 @@ pub fn run_sim_with(
         readings: estimate.len(),
         updates: filter.stats().updates,
         text_sightings,
+        legs: options.legs,
+        dynamic_beams,
+        person_beams_caught,
+        person_beams,
         landmarks: filter.landmarks(best).len(),
         sim_seconds: sim.time().micros() as f64 * 1e-6,
         wall_seconds,

@@ -318,6 +318,7 @@ fn run_one(
         max_seconds: plan.max_seconds.unwrap_or(defaults.max_seconds),
         particles: None,
         progress: false,
+        legs: defaults.legs,
     };
     let output =
         run_sim_with(settings, sim_config, &options).map_err(|source| ExperimentError::Run {

@@ -42,6 +42,7 @@ fn options(text: bool) -> SimOptions {
         max_seconds: 1800.0,
         particles: None,
         progress: false,
+        legs: true,
     }
 }
 
