@@ -1,7 +1,8 @@
 //! Criterion benchmarks of the core's hot paths on a synthetic 20 × 12 m room with pillars (so
 //! the numbers need no data file): one pass of the scan likelihood over a 360-beam scan, the
-//! mode search of Eq. (8), and `integrateScan` on a three-level pyramid. The whole filter update
-//! on real data is benchmarked in `mission/benches/filter_update.rs`.
+//! mode search of Eq. (8), `integrateScan` on a three-level pyramid, and the leg detector
+//! (clustering, features, the committed forest, beam weights) with eight people in the room. The
+//! whole filter update on real data is benchmarked in `mission/benches/filter_update.rs`.
 
 // A benchmark is not the core: it may stop on a setup error, index and do arithmetic freely.
 #![allow(
@@ -13,6 +14,10 @@
 
 use contextslam_core::geometry::Pose2;
 use contextslam_core::laser_scan::{BeamReading, LaserScan, ScanGeometry};
+use contextslam_core::leg_detector::{
+    ClusterParams, ClusterSet, MAX_CLUSTERS, beam_weights, classify, cluster_scan,
+};
+use contextslam_core::leg_model;
 use contextslam_core::occupancy_grid::{
     GridUpdateParams, ProbabilityLut, PyramidLayout, integrate_scan_pyramid, pyramid_readers,
 };
@@ -199,5 +204,51 @@ impl Storage {
     }
 }
 
-criterion_group!(benches, bench_matcher);
+/// Eight people (two 6 cm legs 25 cm apart, as 12-sided polygons) around the robot.
+fn people() -> Vec<([f32; 2], [f32; 2])> {
+    let mut segs = Vec::new();
+    for k in 0..8 {
+        let a = k as f32 * core::f32::consts::TAU / 8.0 + 0.3;
+        let r = 1.2 + 0.4 * (k % 3) as f32;
+        let c = [r * a.cos(), r * a.sin()];
+        for leg in [-0.125f32, 0.125] {
+            let (lx, ly) = (c[0] - leg * a.sin(), c[1] + leg * a.cos());
+            for j in 0..12 {
+                let (t0, t1) = (
+                    j as f32 * core::f32::consts::TAU / 12.0,
+                    (j + 1) as f32 * core::f32::consts::TAU / 12.0,
+                );
+                segs.push((
+                    [lx + 0.06 * t0.cos(), ly + 0.06 * t0.sin()],
+                    [lx + 0.06 * t1.cos(), ly + 0.06 * t1.sin()],
+                ));
+            }
+        }
+    }
+    segs
+}
+
+fn bench_legs(c: &mut Criterion) {
+    let mut segs = world();
+    segs.extend(people());
+    let scan = scan_at(&Pose2::new(0.0, 0.0, 0.1), &segs);
+    let forest = leg_model::forest().expect("committed model");
+    let params = ClusterParams::default();
+    let mut set = ClusterSet::new();
+    let mut probs = [0.0f32; MAX_CLUSTERS];
+    let mut weights = [1.0f32; BEAMS];
+    cluster_scan(&scan, &params, &mut set);
+    classify(&forest, &set, &mut probs);
+    let stats = beam_weights(&scan, &set, &probs, &mut weights);
+    assert!(stats.leg_clusters >= 8, "the people are seen: {stats:?}");
+    c.bench_function("leg_detector_360_beams_cluster_classify_weigh", |b| {
+        b.iter(|| {
+            cluster_scan(black_box(&scan), &params, &mut set);
+            classify(&forest, &set, &mut probs);
+            black_box(beam_weights(&scan, &set, &probs, &mut weights))
+        })
+    });
+}
+
+criterion_group!(benches, bench_matcher, bench_legs);
 criterion_main!(benches);
