@@ -76,8 +76,8 @@ pub enum PeopleModel {
 pub struct LabelledData {
     /// One per cluster.
     pub samples: Vec<Sample>,
-    /// Per scan: the scan and which beams hit a person.
-    pub scans: Vec<(LaserScan<MAX_BEAMS>, Vec<bool>)>,
+    /// Per scan: the scan, which beams hit a person, and the true pose it was taken from.
+    pub scans: Vec<(LaserScan<MAX_BEAMS>, Vec<bool>, Pose2)>,
 }
 
 /// Draws `scans` labelled scans of `world` with world seed `seed`.
@@ -161,7 +161,7 @@ pub fn collect(
                 leg: 2 * legs >= n,
             });
         }
-        out.scans.push((scan, person_hit));
+        out.scans.push((scan, person_hit, pose));
     }
     Ok(out)
 }
@@ -209,7 +209,7 @@ pub fn score(forest: &Forest<'_>, data: &LabelledData, clusters: &ClusterParams)
     let mut set = ClusterSet::new();
     let mut probs = [0.0f32; MAX_CLUSTERS];
     let mut weights = vec![1.0f32; MAX_BEAMS];
-    for (scan, hit) in &data.scans {
+    for (scan, hit, _) in &data.scans {
         cluster_scan(scan, clusters, &mut set);
         classify(forest, &set, &mut probs);
         beam_weights(scan, &set, &probs, &mut weights);
@@ -432,4 +432,226 @@ pub fn write_outputs(
     let json = serde_json::to_string_pretty(report).unwrap_or_default();
     write_atomic(&out_dir.join("report.json"), json.as_bytes())?;
     Ok(())
+}
+
+/// Ghost walls: maps built from the true poses of a world's scans, with and without the leg
+/// detector's weights, against the reference map of the same scans with every beam that hit a
+/// person left out (so only static structure).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct GhostFigures {
+    /// Occupied cells of the weighted map that are not within one cell of an occupied cell
+    /// of the reference map.
+    pub ghost_cells_weighted: u64,
+    /// The same for the map of the raw scans.
+    pub ghost_cells_unweighted: u64,
+    /// Occupied cells of the reference map.
+    pub static_cells: u64,
+    /// Of those, the fraction occupied in the weighted map.
+    pub static_cells_recall: f64,
+    /// Of those, the fraction occupied in the map of the raw scans.
+    pub static_cells_recall_unweighted: f64,
+}
+
+impl GhostFigures {
+    fn add(&mut self, o: &GhostFigures) {
+        let kept = self.static_cells_recall * self.static_cells as f64
+            + o.static_cells_recall * o.static_cells as f64;
+        let kept_u = self.static_cells_recall_unweighted * self.static_cells as f64
+            + o.static_cells_recall_unweighted * o.static_cells as f64;
+        self.ghost_cells_weighted += o.ghost_cells_weighted;
+        self.ghost_cells_unweighted += o.ghost_cells_unweighted;
+        self.static_cells += o.static_cells;
+        let n = self.static_cells.max(1) as f64;
+        self.static_cells_recall = kept / n;
+        self.static_cells_recall_unweighted = kept_u / n;
+    }
+}
+
+/// [`GhostFigures`] for the scans of one world (`world` gives the map's extent).
+///
+/// # Errors
+/// [`LegTrainingError::World`] when the grid cannot be laid out or a scan does not fit.
+pub fn ghost_figures(
+    world: &World,
+    data: &LabelledData,
+    forest: &Forest<'_>,
+    clusters: &ClusterParams,
+    grid: &contextslam_core::occupancy_grid::GridUpdateParams,
+    resolution: f32,
+) -> Result<GhostFigures, LegTrainingError> {
+    use contextslam_core::occupancy_grid::{
+        GridLayout, GridReader, ProbabilityLut, integrate_scan,
+    };
+    use contextslam_core::tile_arena::{TileArena, TileRef, UNKNOWN_TILE};
+    let err = |m: String| LegTrainingError::World {
+        world: world.name.clone(),
+        message: m,
+    };
+    let [x0, y0, x1, y1] = world.bounds;
+    let layout = GridLayout::new(
+        resolution,
+        [0.5 * (x0 + x1), 0.5 * (y0 + y1)],
+        (x1 - x0) + 2.0,
+        (y1 - y0) + 2.0,
+    )
+    .map_err(|e| err(format!("grid: {e:?}")))?;
+    let n = layout.tile_count();
+    // Three maps: 0 reference (person beams left out), 1 raw, 2 weighted.
+    let mut storage: Vec<_> = (0..3)
+        .map(|_| (vec![UNKNOWN_TILE; n], vec![0u32; n], vec![0u32; n]))
+        .collect();
+    let mut tables = vec![vec![TileRef::NONE; n]; 3];
+    let mut set = ClusterSet::new();
+    let mut probs = [0.0f32; MAX_CLUSTERS];
+    let mut weights = vec![1.0f32; MAX_BEAMS];
+    {
+        let mut arenas = Vec::new();
+        for (tiles, refs, free) in &mut storage {
+            arenas.push(TileArena::new(tiles, refs, free).map_err(|e| err(format!("{e:?}")))?);
+        }
+        for (scan, hit, pose) in &data.scans {
+            let len = scan.len();
+            cluster_scan(scan, clusters, &mut set);
+            classify(forest, &set, &mut probs);
+            beam_weights(scan, &set, &probs, &mut weights);
+            let reference: Vec<f32> = hit
+                .iter()
+                .take(len)
+                .map(|&h| if h { 0.0 } else { 1.0 })
+                .collect();
+            let variants: [Option<&[f32]>; 3] = [
+                Some(&reference),
+                None,
+                Some(weights.get(..len).unwrap_or(&[])),
+            ];
+            for ((arena, table), w) in arenas.iter_mut().zip(tables.iter_mut()).zip(variants) {
+                let mut s = scan.clone();
+                match w {
+                    Some(w) => s.set_weights(w).map_err(|e| err(format!("{e:?}")))?,
+                    None => s
+                        .set_weights(&vec![1.0; len])
+                        .map_err(|e| err(format!("{e:?}")))?,
+                }
+                integrate_scan(&layout, arena, table, pose, &s, grid)
+                    .map_err(|e| err(format!("integrate: {e:?}")))?;
+            }
+        }
+        let lut = ProbabilityLut::new();
+        let readers: Vec<GridReader<'_, '_>> = arenas
+            .iter()
+            .zip(&tables)
+            .map(|(a, t)| GridReader::new(&layout, a, t, &lut))
+            .collect();
+        let occ = |r: &GridReader<'_, '_>, x: u32, y: u32| r.log_odds(x, y) > 0;
+        let mut f = GhostFigures::default();
+        let (mut kept, mut kept_u) = (0u64, 0u64);
+        for y in 0..layout.cells_y() {
+            for x in 0..layout.cells_x() {
+                let near_static = (y.saturating_sub(1)..=y.saturating_add(1)).any(|yy| {
+                    (x.saturating_sub(1)..=x.saturating_add(1)).any(|xx| occ(&readers[0], xx, yy))
+                });
+                if occ(&readers[0], x, y) {
+                    f.static_cells += 1;
+                    kept += u64::from(occ(&readers[2], x, y));
+                    kept_u += u64::from(occ(&readers[1], x, y));
+                }
+                if !near_static {
+                    f.ghost_cells_unweighted += u64::from(occ(&readers[1], x, y));
+                    f.ghost_cells_weighted += u64::from(occ(&readers[2], x, y));
+                }
+            }
+        }
+        let n = f.static_cells.max(1) as f64;
+        f.static_cells_recall = kept as f64 / n;
+        f.static_cells_recall_unweighted = kept_u as f64 / n;
+        Ok(f)
+    }
+}
+
+/// `bench legs`: the committed model on held-out seeds, worlds' people and the held-out people
+/// model: precision, recall and ghost walls.
+#[derive(Clone, Debug, Serialize)]
+pub struct LegBench {
+    /// Per-beam precision (the worlds' people, held-out seeds).
+    pub beam_precision: f64,
+    /// Per-beam recall.
+    pub beam_recall: f64,
+    /// Per-cluster precision.
+    pub cluster_precision: f64,
+    /// Per-cluster recall.
+    pub cluster_recall: f64,
+    /// Ghost cells of the weighted maps, all worlds.
+    pub ghost_cells_weighted: u64,
+    /// Ghost cells of the raw maps.
+    pub ghost_cells_unweighted: u64,
+    /// Static cells kept by the weighted maps.
+    pub static_cells_recall: f64,
+    /// Static cells kept by the raw maps.
+    pub static_cells_recall_unweighted: f64,
+    /// Per world: scores and ghost figures.
+    pub worlds: Vec<(String, Scores, GhostFigures)>,
+    /// The held-out people model: scores and ghost figures, all worlds.
+    pub held_out_people: (Scores, GhostFigures),
+    /// Seeds and scans per world and seed.
+    pub seeds: Vec<u64>,
+    /// Scans per world and seed.
+    pub scans_per_world: usize,
+}
+
+/// Runs `bench legs` with the committed model.
+///
+/// # Errors
+/// [`LegTrainingError`].
+pub fn bench_legs(
+    forest: &Forest<'_>,
+    seeds: &[u64],
+    scans: usize,
+    lidar: LidarConfig,
+    grid: &contextslam_core::occupancy_grid::GridUpdateParams,
+    resolution: f32,
+) -> Result<LegBench, LegTrainingError> {
+    let clusters = ClusterParams::default();
+    let mut worlds = Vec::new();
+    let mut all = LabelledData::default();
+    let mut ghosts = GhostFigures::default();
+    let mut held_all = LabelledData::default();
+    let mut held_ghosts = GhostFigures::default();
+    for w in WORLDS {
+        let world = builtin_worlds::load(w).map_err(|e| LegTrainingError::World {
+            world: w.to_string(),
+            message: e.to_string(),
+        })?;
+        let mut data = LabelledData::default();
+        for &seed in seeds {
+            let d = collect(w, seed, scans, lidar, PeopleModel::AsWorld, &clusters)?;
+            data.samples.extend(d.samples);
+            data.scans.extend(d.scans);
+            let h = collect(w, seed, scans, lidar, PeopleModel::HeldOut, &clusters)?;
+            held_ghosts.add(&ghost_figures(
+                &world, &h, forest, &clusters, grid, resolution,
+            )?);
+            held_all.samples.extend(h.samples);
+            held_all.scans.extend(h.scans);
+        }
+        let g = ghost_figures(&world, &data, forest, &clusters, grid, resolution)?;
+        ghosts.add(&g);
+        worlds.push((w.to_string(), score(forest, &data, &clusters), g));
+        all.samples.extend(data.samples);
+        all.scans.extend(data.scans);
+    }
+    let s = score(forest, &all, &clusters);
+    Ok(LegBench {
+        beam_precision: s.beam_precision,
+        beam_recall: s.beam_recall,
+        cluster_precision: s.cluster_precision,
+        cluster_recall: s.cluster_recall,
+        ghost_cells_weighted: ghosts.ghost_cells_weighted,
+        ghost_cells_unweighted: ghosts.ghost_cells_unweighted,
+        static_cells_recall: ghosts.static_cells_recall,
+        static_cells_recall_unweighted: ghosts.static_cells_recall_unweighted,
+        worlds,
+        held_out_people: (score(forest, &held_all, &clusters), held_ghosts),
+        seeds: seeds.to_vec(),
+        scans_per_world: scans,
+    })
 }

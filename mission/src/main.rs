@@ -164,6 +164,31 @@ enum BenchCommand {
     /// summary.json, rmse_boxplot.svg, trajectories_*.png, map_*.png).
     #[cfg(feature = "sim")]
     Slam(BenchSlamArgs),
+    /// The leg detector with the committed model on held-out world seeds: per-beam and
+    /// per-cluster precision and recall, ghost walls in maps built from the true poses with and
+    /// without its weights (writes DIR/legs.json).
+    #[cfg(feature = "sim")]
+    Legs(BenchLegsArgs),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Args)]
+struct BenchLegsArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// World seeds (held out from training: train legs uses 1–4): a range or a list.
+    #[arg(long, default_value = "101,102")]
+    seeds: String,
+    /// Scans per world and seed.
+    #[arg(long, default_value_t = 200)]
+    scans: usize,
+    /// Configuration file, for the grid's update (default: config/contextslam.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulator configuration (its lidar) (default: config/sim.toml).
+    #[arg(long, value_name = "FILE")]
+    sim_config: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -436,7 +461,50 @@ fn bench(cmd: BenchCommand) -> Result<(), String> {
         BenchCommand::Logs(a) => bench_logs(a),
         #[cfg(feature = "sim")]
         BenchCommand::Slam(a) => bench_slam(a),
+        #[cfg(feature = "sim")]
+        BenchCommand::Legs(a) => bench_legs(a),
     }
+}
+
+#[cfg(feature = "sim")]
+fn bench_legs(a: BenchLegsArgs) -> Result<(), String> {
+    let settings =
+        Settings::load(&a.config.unwrap_or_else(default_config_path)).map_err(|e| e.to_string())?;
+    let sim_config = contextslam_mission::sim_run::load_sim_config(a.sim_config.as_deref())
+        .map_err(|e| e.to_string())?;
+    let seeds = parse_seeds(&a.seeds)?;
+    let forest = contextslam_core::leg_model::forest().map_err(|e| format!("{e:?}"))?;
+    let report = contextslam_mission::leg_training::bench_legs(
+        &forest,
+        &seeds,
+        a.scans,
+        sim_config.lidar,
+        &settings.slam.grid_update_params(),
+        settings.slam.grid.resolution_m,
+    )
+    .map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+    let path = a.out.join("legs.json");
+    contextslam_mission::atomic_file::write_atomic(&path, json.as_bytes())
+        .map_err(|e| e.to_string())?;
+    out(&format!(
+        "beams: precision {:.4}, recall {:.4}; clusters: precision {:.4}, recall {:.4}\n\
+         ghost cells: {} weighted, {} raw ({:.1} % fewer); static cells kept: {:.4} weighted, {:.4} raw\n\
+         wrote {}",
+        report.beam_precision,
+        report.beam_recall,
+        report.cluster_precision,
+        report.cluster_recall,
+        report.ghost_cells_weighted,
+        report.ghost_cells_unweighted,
+        100.0
+            * (1.0
+                - report.ghost_cells_weighted as f64 / report.ghost_cells_unweighted.max(1) as f64),
+        report.static_cells_recall,
+        report.static_cells_recall_unweighted,
+        path.display()
+    ))
 }
 
 fn bench_logs(a: BenchLogsArgs) -> Result<(), String> {
