@@ -18,14 +18,18 @@
 //! Steps, each with caller-provided storage:
 //! 1. [`cluster_scan`] — clusters and their features into a [`ClusterSet`];
 //! 2. [`classify`] — leg probability of every cluster with a [`Forest`];
-//! 3. [`beam_weights`] — the weight of every beam, for [`LaserScan::set_weights`];
-//! 4. [`pair_legs`] — optionally, legs paired into [`Person`]s.
+//! 3. [`suppress_static`] — optionally, clusters on long-occupied map cells are wall, not legs
+//!    (a detector without a map sees "ghost" legs at wall corners and posts);
+//! 4. [`beam_weights`] — the weight of every beam, for [`LaserScan::set_weights`];
+//! 5. [`pair_legs`] — optionally, legs paired into [`Person`]s.
 //!
 //! Everything is bounded: a scan is walked a constant number of times, a cluster has at most
 //! [`MAX_CLUSTER_POINTS`] beams, a set at most [`MAX_CLUSTERS`] clusters, a tree descent at most
 //! the forest's node count steps. No input panics; every feature and weight is finite.
 
+use crate::geometry::Pose2;
 use crate::laser_scan::{BeamClass, LaserScan, ScanGeometry};
+use crate::occupancy_grid::GridReader;
 use nalgebra::{Matrix3, Vector3};
 
 /// Number of features per cluster.
@@ -899,6 +903,39 @@ pub fn classify(forest: &Forest<'_>, set: &ClusterSet, out: &mut [f32; MAX_CLUST
     set.len()
 }
 
+/// Uses what the map already knows: a cluster whose centroid, placed in the world at `pose`
+/// (the robot's pose for this scan), lies on a map cell with log-odds at least `min_log_odds` —
+/// a cell the map has held occupied over many scans — is static structure, and its leg
+/// probability becomes 0. The centroid's own cell, not a window: a person who stands still is
+/// mapped only by the edge beams (weight `EDGE_DROP` at p = 1), which do saturate their cells
+/// over time, while the beams at the centre carry weight 0 and never do — a window would turn
+/// every person who stops into wall. What does saturate the centre is structure seen before, e.g.
+/// from afar where it had too few beams to be a cluster. Returns how many clusters were
+/// suppressed.
+pub fn suppress_static(
+    set: &ClusterSet,
+    grid: &GridReader<'_, '_>,
+    pose: &Pose2,
+    min_log_odds: i8,
+    probabilities: &mut [f32],
+) -> u32 {
+    let mut suppressed = 0u32;
+    for (c, p) in set.as_slice().iter().zip(probabilities.iter_mut()) {
+        if *p <= 0.0 {
+            continue;
+        }
+        let w = pose.transform_point(c.centroid);
+        let Some((cx, cy)) = grid.layout().cell_of(w) else {
+            continue;
+        };
+        if grid.log_odds(cx, cy) >= min_log_odds {
+            *p = 0.0;
+            suppressed = suppressed.saturating_add(1);
+        }
+    }
+    suppressed
+}
+
 /// What [`beam_weights`] did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct WeightStats {
@@ -1681,6 +1718,69 @@ mod tests {
                     max_range_m,
                 }),
         ]
+    }
+
+    #[test]
+    fn a_cluster_on_long_occupied_cells_is_wall() {
+        use crate::occupancy_grid::{GridLayout, ProbabilityLut};
+        use crate::tile_arena::{TileArena, TileRef, UNKNOWN_TILE};
+        let g = half_circle();
+        let r = readings(&g, 361, circles(&[([2.0, 0.0], 0.06)]));
+        let s = scan::<361>(g, &r);
+        let set = clusters_of(&s);
+        assert_eq!(set.len(), 1);
+        let layout = GridLayout::new(0.05, [0.0, 0.0], 8.0, 8.0).unwrap();
+        let n = layout.tile_count();
+        let (mut tiles, mut refs, mut free) = (
+            std::vec![UNKNOWN_TILE; n],
+            std::vec![0u32; n],
+            std::vec![0u32; n],
+        );
+        let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+        let mut table = std::vec![TileRef::NONE; n];
+        let pose = Pose2::new(0.5, -0.5, 0.3);
+        let at = pose.transform_point(set.as_slice()[0].centroid);
+        // Saturate the cells under the leg: the map has seen something there for long.
+        let ray = crate::laser_scan::ScanGeometry {
+            angle_min: 0.0,
+            angle_increment: 0.01,
+            min_range: 0.05,
+            max_range: 10.0,
+            sensor_pose: Pose2::IDENTITY,
+        };
+        let d = libm::hypotf(at[0], at[1]);
+        let aim = Pose2::new(0.0, 0.0, libm::atan2f(at[1], at[0]));
+        let one = LaserScan::<1>::new(
+            crate::time::Timestamp(0),
+            ray,
+            &[BeamReading::Range(d)],
+            None,
+        )
+        .unwrap();
+        let params = crate::occupancy_grid::GridUpdateParams {
+            hit: 18,
+            miss: -8,
+            min: -100,
+            max: 100,
+            max_usable_range: 10.0,
+            no_return_free_range: 0.0,
+        };
+        let lut = ProbabilityLut::new();
+        let mut probs = [1.0f32];
+        {
+            let reader = GridReader::new(&layout, &arena, &table, &lut);
+            assert_eq!(suppress_static(&set, &reader, &pose, 90, &mut probs), 0);
+            assert_eq!(probs[0], 1.0);
+        }
+        for _ in 0..8 {
+            crate::occupancy_grid::integrate_scan(
+                &layout, &mut arena, &mut table, &aim, &one, &params,
+            )
+            .unwrap();
+        }
+        let reader = GridReader::new(&layout, &arena, &table, &lut);
+        assert_eq!(suppress_static(&set, &reader, &pose, 90, &mut probs), 1);
+        assert_eq!(probs[0], 0.0);
     }
 
     proptest! {

@@ -29,7 +29,7 @@ use contextslam_core::config::ConfigError;
 use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::context_map::TextObservation;
 use contextslam_core::leg_detector::{
-    ClusterParams, ClusterSet, MAX_CLUSTERS, beam_weights, classify, cluster_scan,
+    ClusterParams, ClusterSet, MAX_CLUSTERS, beam_weights, classify, cluster_scan, suppress_static,
 };
 use contextslam_core::leg_model;
 use contextslam_core::{BeamReading, ContextSlam, LaserScan, Outcome, Pose2, SlamError};
@@ -214,6 +214,8 @@ pub struct SimSummary {
     pub person_beams_caught: u64,
     /// Beams that really hit a person, over all scans.
     pub person_beams: u64,
+    /// Clusters the forest called legs that sat on long-occupied map cells (taken as wall).
+    pub static_clusters: u64,
     /// Landmarks of the final best particle.
     pub landmarks: usize,
     /// Simulated time (s).
@@ -550,6 +552,9 @@ pub fn run_sim_with(
     let mut leg_probs = [0.0f32; MAX_CLUSTERS];
     let mut leg_weights = vec![1.0f32; MAX_BEAMS];
     let (mut dynamic_beams, mut person_beams, mut person_beams_caught) = (0u64, 0u64, 0u64);
+    let mut static_clusters = 0u64;
+    // Saturated cells: occupied over many scans.
+    let long_occupied = settings.slam.grid_update_params().max;
     let mut finished = false;
     let mut last_odom_sample: Option<(i64, Pose2d)> = None;
     let control_period_us = 50_000;
@@ -648,6 +653,20 @@ pub fn run_sim_with(
         if options.legs {
             cluster_scan(&scan, &leg_params, &mut leg_set);
             classify(&leg_forest, &leg_set, &mut leg_probs);
+            // What the map already knows: the best particle's map, at its pose predicted to
+            // this scan by the odometry since its last update.
+            let best = filter.best_particle();
+            if let (Some(grid), Some(particle)) = (filter.grid(best), filter.particle(best)) {
+                let delta = to_f(&Pose2d::between(&anchor, &odo));
+                let pose = particle.pose.compose(&delta);
+                static_clusters += u64::from(suppress_static(
+                    &leg_set,
+                    &grid,
+                    &pose,
+                    long_occupied,
+                    &mut leg_probs,
+                ));
+            }
             let n = scan.len().min(leg_weights.len());
             beam_weights(&scan, &leg_set, &leg_probs, &mut leg_weights);
             let w = leg_weights.get(..n).unwrap_or(&[]);
@@ -772,6 +791,7 @@ pub fn run_sim_with(
         dynamic_beams,
         person_beams_caught,
         person_beams,
+        static_clusters,
         landmarks: filter.landmarks(best).len(),
         sim_seconds: sim.time().micros() as f64 * 1e-6,
         wall_seconds,

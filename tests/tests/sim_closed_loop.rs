@@ -19,8 +19,8 @@ use std::path::PathBuf;
 /// Lidar reach for this test (m).
 const LIDAR_RANGE_M: f32 = 8.0;
 
-/// Measured when the test was written (seeds 1/1): contextSLAM 2.29 m, laser-only 10.72 m,
-/// odometry 0.73 m; seeds 2/2 and 3/3 gave 2.02 / 10.68 m and 2.14 / 10.96 m (`contextslam sim
+/// Measured when the test was written (seeds 1/1): contextSLAM 2.27 m, laser-only 10.62 m,
+/// odometry 0.73 m; seeds 2/2 and 3/3 gave 2.02 / 10.68 m and 1.59 / 10.68 m (`contextslam sim
 /// --world tests/worlds/corridor-30m.toml --sim-config FILE --seed S --world-seed S --out DIR
 /// [--no-text]`, FILE the committed `config/sim.toml` with `[lidar] max_range = 8.0`).
 /// contextSLAM is not better than raw odometry here; what the test holds is that text keeps the
