@@ -1402,10 +1402,9 @@ mod tests {
         assert_eq!((set.as_slice()[0].first, set.as_slice()[0].len), (0, 12));
     }
 
-    #[test]
-    fn clusters_beyond_capacity_are_unclassified() {
-        let g = half_circle();
-        // Three hits, one no-return, repeated: 90 objects of 3 beams (and one lone beam).
+    /// Three hits, one no-return, repeated over a half circle: 90 objects of 3 beams (and one
+    /// lone beam), more than [`MAX_CLUSTERS`].
+    fn many_small_objects() -> LaserScan<361> {
         let r: Vec<BeamReading> = (0..361)
             .map(|i| {
                 if i % 4 == 3 {
@@ -1415,7 +1414,12 @@ mod tests {
                 }
             })
             .collect();
-        let s = scan::<361>(g, &r);
+        scan::<361>(half_circle(), &r)
+    }
+
+    #[test]
+    fn clusters_beyond_capacity_are_unclassified() {
+        let s = many_small_objects();
         let set = clusters_of(&s);
         assert_eq!(set.len(), MAX_CLUSTERS);
         assert_eq!(set.overflow_clusters, 90 - 64);
@@ -1664,17 +1668,7 @@ mod tests {
 
     #[test]
     fn many_single_legs_fill_the_people_array() {
-        let g = half_circle();
-        let r: Vec<BeamReading> = (0..361)
-            .map(|i| {
-                if i % 4 == 3 {
-                    BeamReading::NoReturn
-                } else {
-                    BeamReading::Range(2.0)
-                }
-            })
-            .collect();
-        let s = scan::<361>(g, &r);
+        let s = many_small_objects();
         let set = clusters_of(&s);
         let mut people = [Person::default(); MAX_PEOPLE];
         // Neighbouring objects are 7 cm apart: with a 1 mm reach, nobody pairs.

@@ -279,7 +279,11 @@ impl Default for TrainOptions {
     }
 }
 
-fn gather(
+/// Labelled scans of every world in [`WORLDS`] for every seed in `seeds`.
+///
+/// # Errors
+/// [`LegTrainingError::World`].
+pub fn gather(
     seeds: &[u64],
     options: &TrainOptions,
     lidar: LidarConfig,
@@ -519,20 +523,24 @@ pub fn ghost_figures(
                 .take(len)
                 .map(|&h| if h { 0.0 } else { 1.0 })
                 .collect();
+            // `None`: the collected scan as it is (weight 1 on every beam), the raw map.
             let variants: [Option<&[f32]>; 3] = [
                 Some(&reference),
                 None,
                 Some(weights.get(..len).unwrap_or(&[])),
             ];
             for ((arena, table), w) in arenas.iter_mut().zip(tables.iter_mut()).zip(variants) {
-                let mut s = scan.clone();
-                match w {
-                    Some(w) => s.set_weights(w).map_err(|e| err(format!("{e:?}")))?,
-                    None => s
-                        .set_weights(&vec![1.0; len])
-                        .map_err(|e| err(format!("{e:?}")))?,
-                }
-                integrate_scan(&layout, arena, table, pose, &s, grid)
+                let weighted;
+                let input = match w {
+                    Some(w) => {
+                        let mut s = scan.clone();
+                        s.set_weights(w).map_err(|e| err(format!("{e:?}")))?;
+                        weighted = s;
+                        &weighted
+                    }
+                    None => scan,
+                };
+                integrate_scan(&layout, arena, table, pose, input, grid)
                     .map_err(|e| err(format!("integrate: {e:?}")))?;
             }
         }

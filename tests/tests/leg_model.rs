@@ -5,7 +5,7 @@
 use contextslam_core::leg_detector::ClusterParams;
 use contextslam_core::leg_model;
 use contextslam_mission::leg_training::{
-    PeopleModel, TrainOptions, WORLDS, collect, model_source, score, train_legs,
+    PeopleModel, TrainOptions, gather, model_source, score, train_legs,
 };
 use contextslam_mission::settings::default_sim_config_path;
 use contextslam_sim::sim::SimConfig;
@@ -39,22 +39,14 @@ fn the_committed_model_is_what_training_makes_and_keeps_its_validation_figures()
     // The committed forest, on freshly drawn held-out data, gives the saved figures.
     let committed = leg_model::forest().unwrap();
     let clusters = ClusterParams::default();
-    let mut data = contextslam_mission::leg_training::LabelledData::default();
-    for &seed in &options.validation_seeds {
-        for w in WORLDS {
-            let d = collect(
-                w,
-                seed,
-                options.scans_per_world,
-                lidar,
-                PeopleModel::AsWorld,
-                &clusters,
-            )
-            .unwrap();
-            data.samples.extend(d.samples);
-            data.scans.extend(d.scans);
-        }
-    }
+    let data = gather(
+        &options.validation_seeds,
+        &options,
+        lidar,
+        PeopleModel::AsWorld,
+        &clusters,
+    )
+    .unwrap();
     let s = score(&committed, &data, &clusters);
     let [p, r] = leg_model::VALIDATION_CLUSTER_PRECISION_RECALL;
     assert_eq!((s.cluster_precision, s.cluster_recall), (p, r));
