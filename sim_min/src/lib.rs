@@ -12,6 +12,7 @@ pub mod faults;
 pub mod people;
 pub mod raycast;
 pub mod robot;
+pub mod search_judge;
 pub mod sensors;
 pub mod sim;
 pub mod sim_config_file;

@@ -11,6 +11,11 @@ use thiserror::Error;
 pub const GAIT_SWING_M: f32 = 0.15;
 /// Distance walked per full gait cycle (m).
 pub const GAIT_CYCLE_M: f32 = 1.0;
+/// A shopper does not step closer than this between their body centre and the robot's
+/// footprint (m): 0.25 m of personal space plus the 0.35 m half-width of a body.
+pub const YIELD_CLEARANCE_M: f32 = 0.6;
+/// Longest a shopper waits for the robot in one go (s).
+pub const MAX_YIELD_S: f32 = 8.0;
 
 /// A person that cannot be simulated.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -48,6 +53,8 @@ struct Walker {
     /// Waypoints: the index walked to, and dwell time left at the last one reached.
     target: usize,
     dwell_left: f32,
+    /// Seconds waited for the robot in a row.
+    yielded_s: f32,
 }
 
 /// All people of a world, advanced together.
@@ -135,6 +142,7 @@ impl People {
                 gait_phase: 0.0,
                 target,
                 dwell_left: 0.0,
+                yielded_s: 0.0,
             });
         }
         Ok(People {
@@ -155,8 +163,20 @@ impl People {
         self.walkers.is_empty()
     }
 
-    /// Advances everyone by `dt` seconds (ignored unless finite and > 0).
+    /// Advances everyone by `dt` seconds (ignored unless finite and > 0), with no robot in
+    /// the way.
     pub fn advance(&mut self, dt: f32) {
+        self.advance_around(dt, None);
+    }
+
+    /// Advances everyone by `dt` seconds; shoppers ([`Motion::Waypoints`]) yield to the robot
+    /// `robot = (centre, radius)` as people do in a store: a step that would bring a
+    /// shopper's body centre closer than [`YIELD_CLEARANCE_M`] to the robot's footprint, and
+    /// closer than it already is, is not taken (the shopper waits), for at most
+    /// [`MAX_YIELD_S`] in a row — then the shopper walks on regardless (a shopper who never
+    /// gives way must still be met by the robot's own safety). §5.1's circling obstacles
+    /// ([`Motion::Circle`]) never yield: their closed-form paths are the experiment's.
+    pub fn advance_around(&mut self, dt: f32, robot: Option<([f32; 2], f32)>) {
         if !(dt.is_finite() && dt > 0.0) {
             return;
         }
@@ -226,6 +246,18 @@ impl People {
                             w.dwell_left = *dwell;
                         }
                     }
+                }
+            }
+            if let (Motion::Waypoints { .. }, Some((centre, radius))) = (&w.person.motion, robot) {
+                let gap = |p: [f32; 2]| (p[0] - centre[0]).hypot(p[1] - centre[1]) - radius;
+                let after = gap(w.position);
+                if after < YIELD_CLEARANCE_M && after < gap(before) && w.yielded_s < MAX_YIELD_S {
+                    // Wait: undo this step (the waypoint bookkeeping stays; the walk resumes).
+                    w.position = before;
+                    w.walking = false;
+                    w.yielded_s += dt;
+                } else if after >= YIELD_CLEARANCE_M || after >= gap(before) {
+                    w.yielded_s = 0.0;
                 }
             }
             let moved = (w.position[0] - before[0]).hypot(w.position[1] - before[1]);

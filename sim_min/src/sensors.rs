@@ -744,7 +744,8 @@ pub fn tag_targets(world: &World) -> Result<Vec<TagTarget>, SensorError> {
 pub struct TagCameraConfig {
     /// Range limit (m).
     pub max_range_m: f32,
-    /// Horizontal field of view (rad).
+    /// Horizontal field of view (rad): of all the tag cameras together (one ahead, one to
+    /// each side).
     pub hfov_rad: f32,
     /// Largest angle between the tag's normal and the direction to the camera (rad).
     pub max_incidence_rad: f32,
@@ -760,7 +761,7 @@ impl Default for TagCameraConfig {
     fn default() -> Self {
         TagCameraConfig {
             max_range_m: 1.5,
-            hfov_rad: 1.2,
+            hfov_rad: 3.6,
             max_incidence_rad: 1.2,
             height_m: 0.6,
             sigma_range: 0.01,

@@ -369,7 +369,11 @@ impl Sim {
         self.now = self.now.saturating_add_micros(dt_us);
         let now = self.now.micros();
         self.stats.steps += 1;
-        self.people.advance(dt);
+        let body = (
+            [self.robot.state().pose.x, self.robot.state().pose.y],
+            self.config.robot.radius_m,
+        );
+        self.people.advance_around(dt, Some(body));
         self.scene.set_people(self.people.bodies());
         self.robot.step(dt, &self.scene);
         let pose = self.robot.state().pose;

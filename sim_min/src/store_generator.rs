@@ -261,6 +261,39 @@ impl StoreParams {
         }
     }
 
+    /// A store drawn from `seed` for randomized trials: 2–6 aisles 1.5–2.6 m wide, shelves
+    /// 4–12 m long and 0.4–1 m deep, a 2–5 m front area, a back cross-aisle (1.4–2.5 m) or
+    /// none, 3–6 categories per sign from the whole dictionary, 0–60 clutter strings, and
+    /// `shoppers` people. Every draw stays inside [`generate_store`]'s ranges (the dictionary
+    /// holds 32 categories ≥ 6 aisles × 5).
+    #[must_use]
+    pub fn random(seed: u64, shoppers: usize) -> Self {
+        let mut rng = SlamRng::from_seed(seed ^ 0x5701_e6e5_0000_0000);
+        let aisles = 2 + (rng.below_u64(5) as usize);
+        let categories_per_sign = 3 + (rng.below_u64(3) as usize);
+        let mut between = |lo: f32, hi: f32| lo + (hi - lo) * rng.uniform();
+        let aisle_width = between(1.5, 2.6);
+        let shelf_length = between(4.0, 12.0);
+        let shelf_depth = between(0.4, 1.0);
+        let front_depth = between(2.0, 5.0);
+        let back = between(0.0, 1.0);
+        let back_aisle = if back < 0.3 { 0.0 } else { 1.4 + 1.1 * back };
+        let clutter = between(0.0, 60.0) as usize;
+        StoreParams {
+            name: format!("generated-{seed}"),
+            aisles,
+            aisle_width,
+            shelf_length,
+            shelf_depth,
+            front_depth,
+            back_aisle,
+            categories_per_sign,
+            clutter,
+            shoppers,
+            ..StoreParams::default()
+        }
+    }
+
     /// Width of the store (m).
     #[must_use]
     pub fn width(&self) -> f32 {
@@ -887,5 +920,20 @@ impl Reachable {
         let g = &self.grid;
         (0..g.nx).any(|i| self.seen[i] || self.seen[(g.ny - 1) * g.nx + i])
             || (0..g.ny).any(|j| self.seen[j * g.nx] || self.seen[j * g.nx + g.nx - 1])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_stores_are_valid() {
+        for seed in 0..40 {
+            let params = StoreParams::random(seed, 2);
+            let world = generate_store(&params, seed).unwrap();
+            assert_eq!(world.people.len(), 2, "seed {seed}");
+            assert!(world.tags.len() >= params.aisles, "seed {seed}");
+        }
     }
 }
