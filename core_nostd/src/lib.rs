@@ -24,6 +24,12 @@
 //! | resampling | [`resampling`] |
 //! | trajectories `x_{1:t}` | [`ancestry`] |
 //! | Algorithm 1 | [`context_slam`] |
+//! | the map as planning reads it | [`planning_grid`] |
+//! | Aisle Detection, Eq. 20 (§3.5) | [`aisle_detection`] |
+//! | product function, Eq. 1; aisle interest (§3.6.2) | [`product_match`] |
+//! | Frontier Detection (§3.6.1) | [`frontier_detection`] |
+//! | Action Deliberation, Figure 3 (§3.6) | [`action_deliberation`] |
+//! | the command gate before the base | [`command_gate`] |
 
 #![no_std]
 #![forbid(unsafe_code)]
@@ -39,11 +45,15 @@
     )
 )]
 
+pub mod action_deliberation;
+pub mod aisle_detection;
 pub mod ancestry;
+pub mod command_gate;
 pub mod config;
 pub mod context_ekf;
 pub mod context_map;
 pub mod context_slam;
+pub mod frontier_detection;
 pub mod geometry;
 pub mod laser_scan;
 pub mod leg_detector;
@@ -52,6 +62,8 @@ pub mod leg_detector;
 pub mod leg_model;
 pub mod motion_model;
 pub mod occupancy_grid;
+pub mod planning_grid;
+pub mod product_match;
 pub mod proposal;
 pub mod resampling;
 pub mod rng;
