@@ -169,12 +169,14 @@ impl People {
         self.advance_around(dt, None);
     }
 
-    /// Advances everyone by `dt` seconds; shoppers ([`Motion::Waypoints`]) yield to the robot
-    /// `robot = (centre, radius)` as people do in a store: a step that would bring a
+    /// Advances everyone by `dt` seconds; shoppers ([`Motion::Waypoints`]) give way to the
+    /// robot `robot = (centre, radius)` as people do in a store: a step that would bring a
     /// shopper's body centre closer than [`YIELD_CLEARANCE_M`] to the robot's footprint, and
-    /// closer than it already is, is not taken (the shopper waits), for at most
+    /// closer than it already is, becomes a step round the robot (across the line to it, on
+    /// the side the walk was heading), or a wait when that does not help, for at most
     /// [`MAX_YIELD_S`] in a row — then the shopper walks on regardless (a shopper who never
-    /// gives way must still be met by the robot's own safety). §5.1's circling obstacles
+    /// gives way must still be met by the robot's own safety). Shoppers know nothing of the
+    /// shelves: a step round the robot may brush one. §5.1's circling obstacles
     /// ([`Motion::Circle`]) never yield: their closed-form paths are the experiment's.
     pub fn advance_around(&mut self, dt: f32, robot: Option<([f32; 2], f32)>) {
         if !(dt.is_finite() && dt > 0.0) {
@@ -252,9 +254,30 @@ impl People {
                 let gap = |p: [f32; 2]| (p[0] - centre[0]).hypot(p[1] - centre[1]) - radius;
                 let after = gap(w.position);
                 if after < YIELD_CLEARANCE_M && after < gap(before) && w.yielded_s < MAX_YIELD_S {
-                    // Wait: undo this step (the waypoint bookkeeping stays; the walk resumes).
-                    w.position = before;
-                    w.walking = false;
+                    // Walk round the robot: step across the line to it, on the side the walk
+                    // was heading (no closer than now); if even that is no good, wait.
+                    let step = [w.position[0] - before[0], w.position[1] - before[1]];
+                    let len = step[0].hypot(step[1]);
+                    let away = [before[0] - centre[0], before[1] - centre[1]];
+                    let d = away[0].hypot(away[1]).max(1e-6);
+                    let across = [-away[1] / d, away[0] / d];
+                    let sign = if across[0] * step[0] + across[1] * step[1] >= 0.0 {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                    let side = [
+                        before[0] + sign * across[0] * len + away[0] / d * len * 0.2,
+                        before[1] + sign * across[1] * len + away[1] / d * len * 0.2,
+                    ];
+                    if len > 0.0 && gap(side) >= gap(before) {
+                        w.position = side;
+                        w.heading = (side[1] - before[1]).atan2(side[0] - before[0]);
+                    } else {
+                        // Wait: undo this step (the waypoint bookkeeping stays).
+                        w.position = before;
+                        w.walking = false;
+                    }
                     w.yielded_s += dt;
                 } else if after >= YIELD_CLEARANCE_M || after >= gap(before) {
                     w.yielded_s = 0.0;

@@ -262,8 +262,8 @@ impl StoreParams {
     }
 
     /// A store drawn from `seed` for randomized trials: 2–6 aisles 1.5–2.6 m wide, shelves
-    /// 4–12 m long and 0.4–1 m deep, a 2–5 m front area, a back cross-aisle (1.4–2.5 m) or
-    /// none, 3–6 categories per sign from the whole dictionary, 0–60 clutter strings, and
+    /// 4–12 m long and 0.4–1 m deep, a 2–5 m front area, a 1.4–2.5 m back cross-aisle (aisles
+    /// open at both ends, §3), 3–5 categories per sign from the whole dictionary, 0–60 clutter strings, and
     /// `shoppers` people. Every draw stays inside [`generate_store`]'s ranges (the dictionary
     /// holds 32 categories ≥ 6 aisles × 5).
     #[must_use]
@@ -276,8 +276,8 @@ impl StoreParams {
         let shelf_length = between(4.0, 12.0);
         let shelf_depth = between(0.4, 1.0);
         let front_depth = between(2.0, 5.0);
-        let back = between(0.0, 1.0);
-        let back_aisle = if back < 0.3 { 0.0 } else { 1.4 + 1.1 * back };
+        // Aisles open at both ends (§3): always a back cross-aisle.
+        let back_aisle = between(1.4, 2.5);
         let clutter = between(0.0, 60.0) as usize;
         StoreParams {
             name: format!("generated-{seed}"),
