@@ -36,6 +36,80 @@ enum Command {
     #[cfg(feature = "sim")]
     #[command(subcommand)]
     Train(TrainCommand),
+    /// The grocery robot's job: put the robot at home in a store it has never seen, give it a
+    /// shopping list, and run the whole architecture (explore, read signs, find aisles, search
+    /// them among shoppers, find each product, come home) in the simulator; writes
+    /// DIR/report.json, context_map.svg, map.png, map.pgm/yaml, truth.tum, estimate.tum.
+    #[cfg(feature = "sim")]
+    Search(SearchArgs),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Args)]
+struct SearchArgs {
+    /// A built-in store (store-like, real-store, …), `generated:SEED` (a seeded random store), or
+    /// a world file.
+    #[arg(long, default_value = "store-like")]
+    world: String,
+    /// The shopping list, comma-separated: products or categories of the catalogue.
+    #[arg(long, default_value = "tea,cereal,pasta", value_delimiter = ',')]
+    products: Vec<String>,
+    /// Shoppers in the store (built-in and generated stores; default: the world's own).
+    #[arg(long)]
+    people: Option<usize>,
+    /// The filter's random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The world's seed (sensor noise, shoppers' walks).
+    #[arg(long, default_value_t = 1)]
+    world_seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long, default_value = "out/search")]
+    out: PathBuf,
+    /// Stop after this much simulated time (s), a safety net beyond the mission's own budget.
+    #[arg(long, default_value_t = 2400.0)]
+    max_seconds: f64,
+    /// The product catalogue (default: config/products.toml).
+    #[arg(long, value_name = "FILE")]
+    catalogue: Option<PathBuf>,
+    /// Configuration file (default: config/contextslam.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulator configuration file (default: config/sim.toml).
+    #[arg(long, value_name = "FILE")]
+    sim_config: Option<PathBuf>,
+    /// Feed the filter the raw scans, without the leg detector's weights.
+    #[arg(long)]
+    no_legs: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[cfg(feature = "sim")]
+fn search(a: SearchArgs) -> Result<(), String> {
+    use contextslam_mission::search::search_command::{
+        SearchOptions, result_table, run_search, write_search_outputs,
+    };
+    let config = a.config.unwrap_or_else(default_config_path);
+    let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let options = SearchOptions {
+        world: a.world,
+        products: a.products,
+        people: a.people,
+        seed: a.seed,
+        world_seed: a.world_seed,
+        max_seconds: a.max_seconds,
+        catalogue: a.catalogue,
+        sim_config: a.sim_config,
+        legs: !a.no_legs,
+        lidar_dies_at_s: None,
+        progress: !a.quiet,
+    };
+    let run = run_search(&settings, &options).map_err(|e| e.to_string())?;
+    write_search_outputs(&run, &a.out).map_err(|e| e.to_string())?;
+    out(&result_table(&run.report))?;
+    out(&format!("wrote {}", a.out.join("report.json").display()))
 }
 
 #[cfg(feature = "sim")]
@@ -169,6 +243,58 @@ enum BenchCommand {
     /// without its weights (writes DIR/legs.json).
     #[cfg(feature = "sim")]
     Legs(BenchLegsArgs),
+    /// The paper's §5.2 product searches (store-like and real store, with and without
+    /// shoppers; Tables 1 and 2) and searches in generated stores, judged by the simulator
+    /// (writes DIR/search.json and DIR/tables.md).
+    #[cfg(feature = "sim")]
+    Search(BenchSearchArgs),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Args)]
+struct BenchSearchArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Groups to run, comma-separated (default all): store-like, store-like-people,
+    /// real-store, real-store-people, generated.
+    #[arg(long, value_delimiter = ',')]
+    groups: Vec<String>,
+    /// Number of generated stores (fixed seeds 1000, 1001, …).
+    #[arg(long, default_value_t = 100)]
+    generated: usize,
+    /// Trials run at once.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Configuration file (default: config/contextslam.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The product catalogue (default: config/products.toml).
+    #[arg(long, value_name = "FILE")]
+    catalogue: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[cfg(feature = "sim")]
+fn bench_search(a: BenchSearchArgs) -> Result<(), String> {
+    use contextslam_mission::search::bench_search::{
+        BenchSearchOptions, figures_table, run_bench_search,
+    };
+    let config = a.config.unwrap_or_else(default_config_path);
+    let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let options = BenchSearchOptions {
+        out: a.out.clone(),
+        groups: a.groups,
+        generated: a.generated,
+        threads: a.threads,
+        catalogue: a.catalogue,
+        progress: !a.quiet,
+    };
+    let value = run_bench_search(&settings, &options).map_err(|e| e.to_string())?;
+    out(&figures_table(&value))?;
+    out(&format!("wrote {}", a.out.join("search.json").display()))
 }
 
 #[cfg(feature = "sim")]
@@ -409,6 +535,8 @@ fn run(cli: Cli) -> Result<(), String> {
         #[cfg(feature = "sim")]
         Command::Sim(a) => sim(a),
         #[cfg(feature = "sim")]
+        Command::Search(a) => search(a),
+        #[cfg(feature = "sim")]
         Command::Train(TrainCommand::Legs(a)) => train_legs(a),
         Command::Eval(EvalCommand::Relations {
             trajectory,
@@ -463,6 +591,8 @@ fn bench(cmd: BenchCommand) -> Result<(), String> {
         BenchCommand::Slam(a) => bench_slam(a),
         #[cfg(feature = "sim")]
         BenchCommand::Legs(a) => bench_legs(a),
+        #[cfg(feature = "sim")]
+        BenchCommand::Search(a) => bench_search(a),
     }
 }
 

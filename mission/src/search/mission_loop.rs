@@ -1,0 +1,1250 @@
+//! The mission loop: the paper's architecture (§3, Figure 1) at a fixed 10 Hz control tick,
+//! talking only to the robot's devices through [`RobotHost`] (the HAL traits), so the same loop
+//! runs on the simulator and on a robot.
+//!
+//! One tick:
+//! 1. poll odometry, text and tag cameras and the lidar; a new scan goes to the filter thread
+//!    ([`FilterWorker`]) with the odometry of its time and the text seen since the last scan;
+//!    the filter's answer to the previous scan (pose, people, context map) is taken first;
+//! 2. the pose estimate is the filter's best pose at its last update composed with the
+//!    odometry since;
+//! 3. about once a second (and whenever a goal needs it): the costmap from the context map with
+//!    the people seen as obstacles, a Dijkstra field from the robot, Aisle Detection (§3.5) and
+//!    Eq. (20), the product function (Eq. 1) on each aisle's context, and — when exploring —
+//!    Frontier Detection (§3.6.1);
+//! 4. Action Deliberation (§3.6) takes the events of the tick and says what to do;
+//! 5. the navigator plans (A*) to the current goal and the QP local controller computes the
+//!    velocity, which passes the command gate before it reaches the base.
+//!
+//! The tick's own compute is measured (wall clock) apart from the time spent waiting for the
+//! filter thread, which on a robot runs concurrently.
+
+use crate::filter_worker::{
+    FilterWorker, MAX_BEAMS, MapSnapshot, PendingText, ScanJob, Snapshot, SnapshotOutcome,
+    WorkerError,
+};
+use crate::navigation::costmap::{Costmap, CostmapParams};
+use crate::navigation::global_planner::{CostField, PlannerParams, plan};
+use crate::navigation::local_controller::{ControlStatus, ControllerParams, LocalController};
+use crate::search::catalogue::Query;
+use crate::search::host::{MissionEvent, RobotHost};
+use contextslam_core::action_deliberation::{
+    AisleCandidate, Command, Deliberation, DeliberationLimits, Event, FailReason, State,
+};
+use contextslam_core::aisle_detection::{
+    Aisle, AisleParams, AisleScratch, AisleTracker, detect_aisles,
+};
+use contextslam_core::command_gate::{CommandGate, GateLimits, Twist};
+use contextslam_core::config::SlamConfig;
+use contextslam_core::frontier_detection::{
+    Blacklist, Frontier, FrontierParams, detect_frontiers, select_goal,
+};
+use contextslam_core::planning_grid::PlanningGrid;
+use contextslam_core::product_match::aisle_interest;
+use contextslam_core::time::Timestamp;
+use contextslam_core::{BeamReading, LaserScan, Pose2};
+use contextslam_hal::{TagSighting, TextSighting, VelocityCommand};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The control tick (µs): 10 Hz.
+pub const TICK_US: i64 = 100_000;
+/// How often the planners refresh from the context map (µs).
+pub const PLAN_PERIOD_US: i64 = 1_000_000;
+/// Most aisles tracked.
+pub const MAX_AISLES: usize = 32;
+/// Frontiers the blacklist holds.
+pub const BLACKLIST: usize = 64;
+/// A goal is reached within this distance (m).
+pub const GOAL_TOLERANCE_M: f32 = 0.35;
+/// A frontier goal the robot cannot reach is avoided this long (µs).
+pub const FRONTIER_BLACKLIST_US: i64 = 60_000_000;
+/// No progress toward a goal for this long means it is blocked (µs).
+pub const STALL_US: i64 = 25_000_000;
+/// An unread aisle whose middle could not be reached is retried after this long (µs).
+pub const AISLE_RETRY_US: i64 = 15_000_000;
+/// … and given up (counted as read) after this many failed visits.
+pub const AISLE_VISIT_TRIES: u8 = 3;
+/// Spacing of the points a traverse passes on the aisle's axis (m).
+pub const TRAVERSE_STEP_M: f32 = 1.0;
+/// A via point is passed within this distance (m).
+pub const VIA_TOLERANCE_M: f32 = 0.6;
+/// An aisle's signs count as read once the robot has been this close to its middle (m).
+pub const AISLE_VIEW_RADIUS_M: f32 = 1.0;
+/// Consecutive failed plans before the goal is reported unreachable.
+pub const PLAN_FAILURES: u32 = 4;
+
+/// Everything the loop is configured with.
+#[derive(Clone, Debug)]
+pub struct MissionConfig {
+    /// The filter.
+    pub slam: SlamConfig,
+    /// The filter's seed.
+    pub seed: u64,
+    /// Weight scans by the leg detector.
+    pub legs: bool,
+    /// Action deliberation's limits.
+    pub limits: DeliberationLimits,
+    /// The command gate.
+    pub gate: GateLimits,
+    /// The local controller.
+    pub controller: ControllerParams,
+    /// The costmap.
+    pub costmap: CostmapParams,
+    /// The global planner.
+    pub planner: PlannerParams,
+    /// Aisle detection.
+    pub aisles: AisleParams,
+    /// Frontier detection.
+    pub frontiers: FrontierParams,
+    /// The product function's φ_min.
+    pub phi_min: f32,
+    /// The robot's start (home) pose in the map frame.
+    pub home: Pose2,
+}
+
+impl MissionConfig {
+    /// The one configuration every search uses: the modules' defaults, the given filter
+    /// configuration, seed and home.
+    #[must_use]
+    pub fn standard(slam: SlamConfig, seed: u64, legs: bool, home: Pose2) -> Self {
+        MissionConfig {
+            slam,
+            seed,
+            legs,
+            limits: DeliberationLimits::default(),
+            gate: GateLimits::default(),
+            // The global planner already keeps the path off walls (costmap inflation); the
+            // controller's soft margin to static points is kept below the clearance its
+            // paths give at shelf corners (≈ 0.45 m from the centre), or it stops short of a
+            // corner it must pass. People keep the controller's full distance.
+            controller: ControllerParams {
+                safety_distance_m: STATIC_SAFETY_M,
+                ..ControllerParams::default()
+            },
+            costmap: CostmapParams::default(),
+            planner: PlannerParams::default(),
+            aisles: AisleParams::default(),
+            frontiers: FrontierParams::default(),
+            phi_min: DEFAULT_PHI_MIN,
+            home,
+        }
+    }
+}
+
+/// The local controller's soft margin to static obstacle points, beyond the footprint (m).
+pub const STATIC_SAFETY_M: f32 = 0.15;
+
+/// The product function's φ_min (see `contextslam_core::product_match`).
+pub const DEFAULT_PHI_MIN: f32 = 0.7;
+
+/// What the loop measured and decided.
+#[derive(Clone, Debug, Default)]
+pub struct MissionOutcome {
+    /// The terminal state's name.
+    pub terminal_state: String,
+    /// Returned home.
+    pub returned_home: bool,
+    /// Items found by the robot's own account: (item, time s).
+    pub found: Vec<(usize, f64)>,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Compute of every tick (ms), waiting for the filter excluded.
+    pub tick_ms: Vec<f64>,
+    /// Ticks that took a filter answer with a new map, their compute (ms) — reported apart.
+    pub map_tick_ms: Vec<f64>,
+    /// Time spent waiting for the filter thread (ms), per wait.
+    pub filter_wait_ms: Vec<f64>,
+    /// The filter's own compute per update (ms).
+    pub filter_update_ms: Vec<f64>,
+    /// Ticks whose compute exceeded the tick period.
+    pub deadline_misses: u64,
+    /// The estimated path, one pose per tick: (time µs, pose).
+    pub estimate: Vec<(i64, Pose2)>,
+    /// The last context map.
+    pub map: Option<Arc<MapSnapshot>>,
+    /// The aisles at the end, with the strings associated with each (Eq. 20).
+    pub aisles: Vec<AisleReport>,
+    /// Navigation goals by kind: frontier, aisle entrance, traverse, home.
+    pub goals: [u32; 4],
+    /// Plans that failed.
+    pub plan_failures: u64,
+    /// Plans of an aisle traverse that went round (the aisle blocked: re-planned around).
+    pub detours: u64,
+    /// QP solves that ended in braking.
+    pub brakes: u64,
+    /// Recoveries from a controller stuck before its path.
+    pub recoveries: u64,
+    /// Gate interventions that zeroed the command.
+    pub gate_stops: u64,
+    /// Final speed command (m/s, rad/s).
+    pub last_command: (f32, f32),
+    /// Device errors seen (first few).
+    pub device_errors: Vec<String>,
+    /// The filter's final map at full resolution.
+    pub final_map: Option<crate::map_output::OccupancyImage>,
+    /// One row per tick: what the robot believed and did.
+    pub trace: Vec<TraceRow>,
+}
+
+/// One tick of the mission trace (`trace.csv`).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TraceRow {
+    /// Time from the start (s).
+    pub t_s: f64,
+    /// The deliberation state.
+    pub state: &'static str,
+    /// The estimated pose.
+    pub x: f32,
+    /// The estimated pose.
+    pub y: f32,
+    /// The estimated pose.
+    pub theta: f32,
+    /// The goal being driven to, if any.
+    pub goal_x: Option<f32>,
+    /// The goal being driven to, if any.
+    pub goal_y: Option<f32>,
+    /// What the controller asked for (m/s, rad/s).
+    pub asked_v: f32,
+    /// What the controller asked for.
+    pub asked_w: f32,
+    /// What the gate let through.
+    pub sent_v: f32,
+    /// What the gate let through.
+    pub sent_w: f32,
+    /// The controller's status.
+    pub control: String,
+    /// The gate's reasons (bits, see `GateReasons`).
+    pub gate: u8,
+    /// People seen.
+    pub people: usize,
+}
+
+/// One aisle as reported.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AisleReport {
+    /// Its number (order of detection).
+    pub number: u16,
+    /// End points of its axis (m).
+    pub axis: [[f32; 2]; 2],
+    /// Width (m).
+    pub width_m: f32,
+    /// Entrances (m).
+    pub entrances: [[f32; 2]; 2],
+    /// Strings associated with it (Eq. 20).
+    pub context: Vec<String>,
+    /// The list items its context matches (Eq. 1).
+    pub interest: Vec<String>,
+}
+
+/// Why the loop stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum MissionError {
+    /// The configuration is invalid.
+    #[error("mission configuration: {0}")]
+    Config(String),
+    /// The filter failed.
+    #[error(transparent)]
+    Filter(#[from] WorkerError),
+}
+
+/// The navigation goal being driven to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum GoalKind {
+    Frontier,
+    Entrance,
+    Traverse,
+    Home,
+}
+
+#[derive(Clone, Debug)]
+struct Goal {
+    kind: GoalKind,
+    point: [f32; 2],
+    /// Points to pass on the way, in order (a traverse follows the aisle's axis).
+    via: VecDeque<[f32; 2]>,
+    path: Vec<[f32; 2]>,
+    planned_at: i64,
+    plan_failures: u32,
+    best_distance: f32,
+    progress_at: i64,
+}
+
+fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The loop's state between ticks.
+struct Loop<'q> {
+    config: MissionConfig,
+    query: &'q Query,
+    worker: FilterWorker,
+    deliberation: Deliberation,
+    gate: CommandGate,
+    controller: LocalController,
+    tracker: AisleTracker<MAX_AISLES>,
+    scratch: Box<AisleScratch>,
+    blacklist: Blacklist<BLACKLIST>,
+    odometry: VecDeque<(i64, Pose2)>,
+    last_lidar: Option<Timestamp>,
+    last_odometry: Option<Timestamp>,
+    raw_scan: Option<Box<LaserScan<MAX_BEAMS>>>,
+    pending_texts: Vec<PendingText>,
+    snapshot: Option<Snapshot>,
+    map: Option<Arc<MapSnapshot>>,
+    costmap: Option<Costmap>,
+    field: Option<CostField>,
+    frontier_labels: Vec<u32>,
+    frontier_queue: Vec<u32>,
+    frontiers: Vec<Frontier>,
+    aisle_read: Vec<bool>,
+    aisle_visit_failures: Vec<u8>,
+    planned_at: i64,
+    command: Option<Command>,
+    goal: Option<Goal>,
+    unhealthy_updates: u32,
+    healthy: bool,
+    stale: bool,
+    velocity: (f32, f32),
+    last_control: String,
+    stuck_since: Option<i64>,
+    recover_until: i64,
+    outcome: MissionOutcome,
+    start_us: i64,
+}
+
+impl Loop<'_> {
+    fn pose(&self) -> Pose2 {
+        let Some(s) = &self.snapshot else {
+            return self.config.home;
+        };
+        let Some(&(_, odo)) = self.odometry.back() else {
+            return s.pose_at_update;
+        };
+        let delta = s.odometry_at_update.inverse().compose(&odo);
+        s.pose_at_update.compose(&delta)
+    }
+
+    fn odometry_at(&self, t: i64) -> Option<Pose2> {
+        let mut before = None;
+        for &(ti, p) in self.odometry.iter().rev() {
+            if ti <= t {
+                before = Some((ti, p));
+                break;
+            }
+        }
+        let after = self.odometry.iter().find(|(ti, _)| *ti >= t).copied();
+        match (before, after) {
+            (Some((t0, p0)), Some((t1, p1))) if t1 > t0 => {
+                let f = (t - t0) as f32 / (t1 - t0) as f32;
+                let d = p0.inverse().compose(&p1);
+                Some(p0.compose(&Pose2::new(d.x * f, d.y * f, d.theta * f)))
+            }
+            (Some((_, p)), _) | (None, Some((_, p))) => Some(p),
+            (None, None) => None,
+        }
+    }
+}
+
+/// Runs the search for `query` on `host` until Action Deliberation reaches a terminal state
+/// (or `max_ticks` ticks pass, a safety net the deliberation's own budget stays inside).
+///
+/// # Errors
+/// [`MissionError`] when the configuration is invalid or the filter fails.
+pub fn run_mission<H: RobotHost>(
+    host: &mut H,
+    config: MissionConfig,
+    query: &Query,
+    max_ticks: u64,
+    progress: &indicatif::ProgressBar,
+) -> Result<MissionOutcome, MissionError> {
+    let geometry = host.geometry();
+    let start = host.now();
+    let worker = FilterWorker::start(config.slam, geometry, config.home, config.seed, config.legs)?;
+    let deliberation = Deliberation::new(config.limits, query.len() as u8, start)
+        .map_err(|e| MissionError::Config(format!("action deliberation: {e:?}")))?;
+    let gate = CommandGate::new(config.gate)
+        .map_err(|e| MissionError::Config(format!("command gate: {e:?}")))?;
+    let controller = LocalController::new(config.controller.clone())
+        .map_err(|e| MissionError::Config(format!("local controller: {e}")))?;
+    let mut lp = Loop {
+        query,
+        worker,
+        deliberation,
+        gate,
+        controller,
+        tracker: AisleTracker::new(),
+        scratch: Box::new(AisleScratch::new()),
+        blacklist: Blacklist::new(),
+        odometry: VecDeque::new(),
+        last_lidar: None,
+        last_odometry: None,
+        raw_scan: None,
+        pending_texts: Vec::new(),
+        snapshot: None,
+        map: None,
+        costmap: None,
+        field: None,
+        frontier_labels: Vec::new(),
+        frontier_queue: Vec::new(),
+        frontiers: Vec::new(),
+        aisle_read: Vec::new(),
+        aisle_visit_failures: Vec::new(),
+        planned_at: i64::MIN / 2,
+        command: None,
+        goal: None,
+        unhealthy_updates: 0,
+        healthy: true,
+        stale: false,
+        velocity: (0.0, 0.0),
+        last_control: String::new(),
+        stuck_since: None,
+        recover_until: i64::MIN / 2,
+        outcome: MissionOutcome::default(),
+        start_us: start.micros(),
+        config,
+    };
+    let mut readings = vec![BeamReading::NoReturn; MAX_BEAMS];
+    let mut texts = vec![TextSighting::default(); 256];
+    let mut tags = vec![
+        TagSighting {
+            id: 0,
+            measurement: contextslam_core::context_ekf::RangeBearing {
+                range: 1.0,
+                bearing: 0.0,
+                sigma_range: 1.0,
+                sigma_bearing: 1.0
+            },
+            stamp: Timestamp(0)
+        };
+        64
+    ];
+    // The machine's first command (Begin Exploration) is issued at its creation.
+    lp.command = Some(lp.deliberation.command());
+    let mut last_state = "";
+    // Bounded by `max_ticks`.
+    for tick in 0..max_ticks {
+        let t_tick = Timestamp(lp.start_us + (tick as i64 + 1) * TICK_US);
+        host.wait_until(t_tick);
+        let now = host.now();
+        let t0 = Instant::now();
+        let mut waited = std::time::Duration::ZERO;
+        let mut new_map = false;
+
+        // 1. Devices.
+        match host.poll_odometry() {
+            Ok(Some(o)) => {
+                lp.odometry.push_back((o.stamp.micros(), o.pose));
+                while lp.odometry.len() > 200 {
+                    lp.odometry.pop_front();
+                }
+                lp.last_odometry = Some(o.stamp);
+            }
+            Ok(None) => {}
+            Err(e) => device_error(&mut lp.outcome, "base", &e),
+        }
+        match host.poll_texts(&mut texts) {
+            Ok(p) => {
+                for s in texts.iter().take(p.written) {
+                    if let Some(odometry) = lp.odometry_at(s.stamp.micros()) {
+                        lp.pending_texts.push(PendingText {
+                            text: s.text.as_str().to_owned(),
+                            measurement: s.measurement,
+                            stamp: s.stamp.micros(),
+                            odometry,
+                        });
+                    }
+                }
+            }
+            Err(e) => device_error(&mut lp.outcome, "text camera", &e),
+        }
+        let mut found_items = Vec::new();
+        match host.poll_tags(&mut tags) {
+            Ok(p) => {
+                for s in tags.iter().take(p.written) {
+                    let remaining = lp.deliberation.remaining();
+                    for item in query.items_satisfied_by_tag(s.id) {
+                        if remaining & (1u32 << item) != 0 && !found_items.contains(&item) {
+                            found_items.push(item);
+                            let time_s = (now.micros() - lp.start_us) as f64 * 1e-6;
+                            lp.outcome.found.push((item, time_s));
+                            host.notify(&MissionEvent::ProductFound {
+                                item,
+                                tag: s.id,
+                                product: query.tag_product(s.id).unwrap_or_default(),
+                                time_s,
+                            });
+                        }
+                    }
+                }
+            }
+            Err(e) => device_error(&mut lp.outcome, "tag camera", &e),
+        }
+        match host.poll_scan(&mut readings) {
+            Ok(Some(header)) => {
+                let t = header.stamp.micros();
+                let beams = readings.get(..header.beams).unwrap_or(&[]);
+                lp.last_lidar = Some(header.stamp);
+                lp.raw_scan = LaserScan::<MAX_BEAMS>::new(header.stamp, geometry, beams, None)
+                    .ok()
+                    .map(Box::new);
+                if lp.worker.is_pending() {
+                    let w0 = Instant::now();
+                    let answer = lp.worker.collect()?;
+                    waited += w0.elapsed();
+                    if let Some(s) = answer {
+                        new_map |= lp.apply_snapshot(s);
+                    }
+                }
+                if let Some(odometry) = lp.odometry_at(t) {
+                    lp.worker.submit(ScanJob {
+                        stamp: t,
+                        readings: beams.to_vec(),
+                        odometry,
+                        texts: std::mem::take(&mut lp.pending_texts),
+                    })?;
+                }
+            }
+            Ok(None) => {}
+            Err(e) => device_error(&mut lp.outcome, "lidar", &e),
+        }
+        let pose = lp.pose();
+        lp.outcome.estimate.push((now.micros(), pose));
+        lp.mark_read_aisles(pose);
+
+        // 2. Events for Action Deliberation.
+        let mut events: Vec<Event<'_>> = Vec::new();
+        let stale = lp
+            .last_lidar
+            .is_none_or(|t| now.micros() - t.micros() > lp.config.gate.lidar_timeout_us as i64)
+            || lp.last_odometry.is_none_or(|t| {
+                now.micros() - t.micros() > lp.config.gate.odometry_timeout_us as i64
+            });
+        // Give the devices their first second before calling them stale.
+        let stale = stale && now.micros() - lp.start_us > 1_000_000;
+        if stale != lp.stale {
+            lp.stale = stale;
+            events.push(if stale {
+                Event::SensorsStale { now }
+            } else {
+                Event::SensorsFresh { now }
+            });
+        }
+        let healthy = lp.unhealthy_updates < 5;
+        if healthy != lp.healthy {
+            lp.healthy = healthy;
+            events.push(Event::Localization { now, healthy });
+        }
+        for &item in &found_items {
+            events.push(Event::ProductFound {
+                now,
+                item: item as u8,
+            });
+        }
+        let candidates = if (new_map && now.micros() - lp.planned_at >= PLAN_PERIOD_US)
+            || lp.costmap.is_none()
+        {
+            lp.refresh_planning(now, pose)
+        } else {
+            None
+        };
+        if let Some(c) = &candidates {
+            events.push(Event::Aisles {
+                now,
+                candidates: c.as_slice(),
+            });
+        }
+        // Navigation progress.
+        if let Some(ev) = lp.check_goal(now, pose) {
+            events.push(ev);
+        }
+        events.push(Event::Tick { now });
+        let mut commands = Vec::new();
+        for ev in events {
+            let step = lp.deliberation.step(ev);
+            if let Some(c) = step.command {
+                commands.push(c);
+            }
+        }
+        drop(candidates);
+        for c in commands {
+            lp.begin(c, now, pose);
+        }
+        // Exploration without a goal asks for one (at the start, once the map exists; after
+        // a frontier was reached or blacklisted).
+        if matches!(lp.command, Some(Command::ExploreFrontier))
+            && lp.goal.is_none()
+            && lp.map.is_some()
+        {
+            lp.begin(Command::ExploreFrontier, now, pose);
+        }
+        let name = state_name(&lp.deliberation.state());
+        if name != last_state {
+            last_state = name;
+            host.notify(&MissionEvent::State(name));
+            progress.set_message(format!(
+                "{name}, {} of {} found",
+                query.len() - lp.deliberation.remaining().count_ones() as usize,
+                query.len()
+            ));
+        }
+        if tick % 10 == 0 {
+            progress.set_position((now.micros() - lp.start_us).max(0) as u64 / 1_000_000);
+        }
+
+        // 3. Motion.
+        let twist = lp.motion(now, pose);
+        let out = lp.gate.apply(
+            now,
+            twist,
+            lp.last_lidar,
+            lp.last_odometry,
+            lp.raw_scan.as_deref(),
+        );
+        if out.twist.linear_mps == 0.0
+            && out.twist.angular_rps == 0.0
+            && (twist.linear_mps != 0.0 || twist.angular_rps != 0.0)
+        {
+            lp.outcome.gate_stops += 1;
+        }
+        lp.velocity = (out.twist.linear_mps, out.twist.angular_rps);
+        lp.outcome.trace.push(TraceRow {
+            t_s: (now.micros() - lp.start_us) as f64 * 1e-6,
+            state: name,
+            x: pose.x,
+            y: pose.y,
+            theta: pose.theta,
+            goal_x: lp.goal.as_ref().map(|g| g.point[0]),
+            goal_y: lp.goal.as_ref().map(|g| g.point[1]),
+            asked_v: twist.linear_mps,
+            asked_w: twist.angular_rps,
+            sent_v: out.twist.linear_mps,
+            sent_w: out.twist.angular_rps,
+            control: lp.last_control.clone(),
+            gate: out.reasons.bits(),
+            people: lp.snapshot.as_ref().map_or(0, |s| s.people.len()),
+        });
+        lp.outcome.last_command = lp.velocity;
+        if let Err(e) = host.send_velocity(VelocityCommand {
+            linear_mps: out.twist.linear_mps,
+            angular_rps: out.twist.angular_rps,
+        }) {
+            device_error(&mut lp.outcome, "base", &e);
+        }
+        let ms = (t0.elapsed().saturating_sub(waited)).as_secs_f64() * 1e3;
+        lp.outcome.ticks += 1;
+        if ms > TICK_US as f64 * 1e-3 {
+            lp.outcome.deadline_misses += 1;
+        }
+        if new_map {
+            lp.outcome.map_tick_ms.push(ms);
+        } else {
+            lp.outcome.tick_ms.push(ms);
+        }
+        if waited > std::time::Duration::ZERO {
+            lp.outcome.filter_wait_ms.push(waited.as_secs_f64() * 1e3);
+        }
+        if lp.deliberation.is_terminal() {
+            break;
+        }
+    }
+    // Come to rest: a stop command every tick for a second (the base decelerates at its own
+    // limit; a real base holds the last command, so it is repeated).
+    let end = host.now().micros();
+    for k in 1..=10 {
+        let _ = host.send_velocity(VelocityCommand::STOP);
+        host.wait_until(Timestamp(end + k * TICK_US));
+    }
+    lp.outcome.last_command = (0.0, 0.0);
+    lp.outcome.terminal_state = state_name(&lp.deliberation.state()).to_owned();
+    lp.outcome.returned_home = matches!(
+        lp.deliberation.state(),
+        State::Done {
+            returned_home: true,
+            ..
+        }
+    );
+    lp.outcome.map = lp.map.clone();
+    lp.outcome.aisles = lp.aisle_reports();
+    lp.outcome.final_map = lp.worker.final_map()?.map;
+    Ok(lp.outcome)
+}
+
+fn device_error(outcome: &mut MissionOutcome, device: &str, e: &impl std::fmt::Debug) {
+    if outcome.device_errors.len() < 20 {
+        outcome.device_errors.push(format!("{device}: {e:?}"));
+    }
+}
+
+/// A short name of a deliberation state.
+#[must_use]
+pub fn state_name(state: &State) -> &'static str {
+    match state {
+        State::Explore => "explore",
+        State::AisleFound { .. } => "aisle found",
+        State::SearchAisle { .. } => "search aisle",
+        State::FinishSearch => "finish search",
+        State::SafeStop { .. } => "safe stop",
+        State::LocalizationLost { .. } => "localization lost",
+        State::Done { outcome, .. } => outcome_name(*outcome),
+    }
+}
+
+fn outcome_name(o: contextslam_core::action_deliberation::Outcome) -> &'static str {
+    use contextslam_core::action_deliberation::Outcome as O;
+    match o {
+        O::AllFound => "done: all found",
+        O::NoFrontiers => "done: no frontiers left",
+        O::AttemptsExhausted => "done: attempts exhausted",
+        O::BudgetExhausted => "done: budget exhausted",
+        O::SafeStopped => "done: safe stop",
+        O::LocalizationFailed => "done: localization failed",
+        O::Fault => "done: fault",
+    }
+}
+
+impl Loop<'_> {
+    /// Takes the filter's answer; true when it carried a new map.
+    fn apply_snapshot(&mut self, s: Snapshot) -> bool {
+        let mut new_map = false;
+        if matches!(s.outcome, SnapshotOutcome::Updated) {
+            self.outcome
+                .filter_update_ms
+                .push(s.compute_us as f64 * 1e-3);
+            if s.match_failure_fraction > 0.8 {
+                self.unhealthy_updates += 1;
+            } else {
+                self.unhealthy_updates = 0;
+            }
+        }
+        if let Some(m) = &s.map {
+            self.map = Some(Arc::clone(m));
+            new_map = true;
+        }
+        self.snapshot = Some(s);
+        new_map
+    }
+
+    fn people(&self) -> Vec<[f32; 2]> {
+        self.snapshot
+            .as_ref()
+            .map(|s| s.people.clone())
+            .unwrap_or_default()
+    }
+
+    /// Costmap, Dijkstra field and aisles from the current map; returns the aisle candidates.
+    fn refresh_planning(&mut self, now: Timestamp, pose: Pose2) -> Option<Vec<AisleCandidate>> {
+        self.planned_at = now.micros();
+        let people = self.people();
+        let map = self.map.clone()?;
+        let (costmap, aisles_found) = {
+            let grid = PlanningGrid::new(
+                &map.cells,
+                map.width,
+                map.height,
+                map.resolution,
+                map.origin,
+            )
+            .ok()?;
+            let costmap = Costmap::build(&grid, &people, &self.config.costmap).ok()?;
+            let mut found = [Aisle::default(); MAX_AISLES];
+            let n = detect_aisles(&grid, &self.config.aisles, &mut *self.scratch, &mut found)
+                .unwrap_or(0);
+            (costmap, found.into_iter().take(n).collect::<Vec<_>>())
+        };
+        self.tracker.update(&aisles_found);
+        let field = CostField::from_start(&costmap, [pose.x, pose.y], &self.config.planner).ok();
+        self.costmap = Some(costmap);
+        self.field = field;
+        let remaining = self.deliberation.remaining();
+        let mut candidates = Vec::new();
+        for (index, aisle) in self.tracker.aisles().iter().enumerate() {
+            let context = self.aisle_context(aisle);
+            let interest = aisle_interest(
+                self.query.items(),
+                context.iter().map(String::as_str),
+                remaining,
+                self.config.phi_min,
+            );
+            if interest == 0 {
+                continue;
+            }
+            let travel = aisle
+                .entrances
+                .iter()
+                .filter_map(|e| self.travel_time(*e))
+                .fold(f32::INFINITY, f32::min);
+            candidates.push(AisleCandidate {
+                aisle: index as u8,
+                interest,
+                travel_time_s: travel,
+            });
+        }
+        Some(candidates)
+    }
+
+    fn aisle_context(&self, aisle: &contextslam_core::aisle_detection::Aisle) -> Vec<String> {
+        let Some(m) = self.map.as_deref() else {
+            return Vec::new();
+        };
+        m.landmarks
+            .iter()
+            .filter(|(_, p, _)| aisle.distance_to(*p) < self.config.aisles.min_width_m * 0.5) // Eq. (20)
+            .map(|(s, _, _)| s.clone())
+            .collect()
+    }
+
+    fn travel_time(&self, p: [f32; 2]) -> Option<f32> {
+        let (costmap, field) = (self.costmap.as_ref()?, self.field.as_ref()?);
+        let (cx, cy) = costmap.cell_of(p)?;
+        field.travel_time_s(cx, cy)
+    }
+
+    fn aisle_reports(&self) -> Vec<AisleReport> {
+        self.tracker
+            .aisles()
+            .iter()
+            .map(|a| {
+                let context = self.aisle_context(a);
+                let mask = aisle_interest(
+                    self.query.items(),
+                    context.iter().map(String::as_str),
+                    u32::MAX,
+                    self.config.phi_min,
+                );
+                AisleReport {
+                    number: a.number,
+                    axis: a.axis,
+                    width_m: a.width_m,
+                    entrances: a.entrances,
+                    interest: (0..self.query.len())
+                        .filter(|i| mask & (1u32 << i) != 0)
+                        .map(|i| self.query.name(i).to_owned())
+                        .collect(),
+                    context,
+                }
+            })
+            .collect()
+    }
+
+    /// Starts executing a deliberation command.
+    fn begin(&mut self, command: Command, now: Timestamp, pose: Pose2) {
+        self.command = Some(command);
+        self.goal = None;
+        let here = [pose.x, pose.y];
+        let target = match command {
+            Command::ExploreFrontier => {
+                if self.costmap.is_none() || now.micros() - self.planned_at > PLAN_PERIOD_US {
+                    let _ = self.refresh_planning(now, pose);
+                }
+                match self.frontier_goal(now) {
+                    Some(p) => Some((GoalKind::Frontier, p)),
+                    // Only unread aisles that failed a moment ago are left: wait for their
+                    // retry instead of ending the search (the loop asks again every tick).
+                    None if self.unread_aisle_waiting(now) => return,
+                    None => {
+                        let step = self.deliberation.step(Event::NoFrontiers { now });
+                        if let Some(c) = step.command
+                            && c != Command::ExploreFrontier
+                        {
+                            self.begin(c, now, pose);
+                        }
+                        return;
+                    }
+                }
+            }
+            Command::GoToAisleEntrance { aisle } => {
+                // Already in the aisle (it was being explored when its sign was read): it is
+                // searched from here, not left to be entered again.
+                if self
+                    .tracker
+                    .aisles()
+                    .get(usize::from(aisle))
+                    .is_some_and(|a| a.contains(here))
+                {
+                    let step = self.deliberation.step(Event::GoalReached { now });
+                    if let Some(c) = step.command
+                        && !matches!(c, Command::GoToAisleEntrance { .. })
+                    {
+                        self.begin(c, now, pose);
+                    }
+                    return;
+                }
+                self.tracker.aisles().get(usize::from(aisle)).map(|a| {
+                    let e = a.entrances;
+                    let t0 = self
+                        .travel_time(e[0])
+                        .unwrap_or(distance(here, e[0]) * 10.0);
+                    let t1 = self
+                        .travel_time(e[1])
+                        .unwrap_or(distance(here, e[1]) * 10.0);
+                    (GoalKind::Entrance, if t0 <= t1 { e[0] } else { e[1] })
+                })
+            }
+            Command::TraverseAisle { aisle } => {
+                self.tracker.aisles().get(usize::from(aisle)).map(|a| {
+                    let e = a.entrances;
+                    let far = if distance(here, e[0]) > distance(here, e[1]) {
+                        e[0]
+                    } else {
+                        e[1]
+                    };
+                    (GoalKind::Traverse, far)
+                })
+            }
+            Command::GoHome => Some((GoalKind::Home, [self.config.home.x, self.config.home.y])),
+            Command::Hold | Command::Stop | Command::RecoverLocalization => None,
+        };
+        if let Some((kind, point)) = target {
+            self.outcome.goals[kind as usize] += 1;
+            // A traverse drives the aisle end to end along its axis (§3.6.3), not the
+            // cheapest way to the far entrance, which may go round through another aisle: it
+            // passes points every TRAVERSE_STEP_M on the axis. When people block the aisle, the
+            // planner's way to the next point goes round and into the aisle from its other end.
+            let via = if kind == GoalKind::Traverse {
+                let far = point;
+                // From the robot's place on the axis (an entrance, or inside the aisle) on.
+                let start = self
+                    .tracker
+                    .aisles()
+                    .iter()
+                    .find(|a| a.entrances.contains(&far))
+                    .map_or(here, |a| {
+                        let near = if a.entrances[0] == far {
+                            a.entrances[1]
+                        } else {
+                            a.entrances[0]
+                        };
+                        let (dx, dy) = (far[0] - near[0], far[1] - near[1]);
+                        let l2 = (dx * dx + dy * dy).max(1e-6);
+                        let t = (((here[0] - near[0]) * dx + (here[1] - near[1]) * dy) / l2)
+                            .clamp(0.0, 1.0);
+                        [near[0] + t * dx, near[1] + t * dy]
+                    });
+                let len = distance(start, far);
+                let n = (len / TRAVERSE_STEP_M).floor().clamp(0.0, 200.0) as usize;
+                (1..n)
+                    .map(|k| {
+                        let f = k as f32 / n as f32;
+                        [
+                            start[0] + f * (far[0] - start[0]),
+                            start[1] + f * (far[1] - start[1]),
+                        ]
+                    })
+                    .collect()
+            } else {
+                VecDeque::new()
+            };
+            self.goal = Some(Goal {
+                kind,
+                point,
+                via,
+                path: Vec::new(),
+                planned_at: i64::MIN / 2,
+                plan_failures: 0,
+                best_distance: distance(here, point),
+                progress_at: now.micros(),
+            });
+        } else if !matches!(
+            command,
+            Command::Hold | Command::Stop | Command::RecoverLocalization
+        ) {
+            // The aisle vanished from the tracker: report the goal as failed.
+            let _ = self.deliberation.step(Event::GoalFailed {
+                now,
+                reason: FailReason::NoPath,
+            });
+        }
+    }
+
+    /// The exploration goal of least estimated travel time (§3.6.1) among the frontier cells
+    /// and the *context frontiers*: the middles of detected aisles whose signs have not been
+    /// read. The lidar maps a store's aisles from afar long before the text camera (3 m reach)
+    /// has read their signs, so frontier exploration alone would end with aisles mapped but
+    /// unread; an aisle counts as read once the robot has been within [`AISLE_VIEW_RADIUS_M`] of
+    /// its middle, where the paper's stores hang their signs (§5.2). (Our addition to the
+    /// paper's Explore state.)
+    fn frontier_goal(&mut self, now: Timestamp) -> Option<[f32; 2]> {
+        let m = self.map.clone()?;
+        let grid = PlanningGrid::new(&m.cells, m.width, m.height, m.resolution, m.origin).ok()?;
+        let n = m.cells.len();
+        self.frontier_labels.resize(n, 0);
+        self.frontier_queue.resize(n, 0);
+        self.frontiers.resize(256, Frontier::default());
+        let summary = detect_frontiers(
+            &grid,
+            &self.config.frontiers,
+            &mut self.frontier_labels,
+            &mut self.frontier_queue,
+            &mut self.frontiers,
+        )
+        .ok()?;
+        let (costmap, field) = (self.costmap.as_ref()?, self.field.as_ref()?);
+        let kept = (summary.clusters as usize).min(self.frontiers.len());
+        let (goal, _) = select_goal(
+            &grid,
+            &self.frontier_labels,
+            self.frontiers.get(..kept).unwrap_or(&[]),
+            |cx, cy| {
+                let p = grid.center(cx, cy);
+                let (kx, ky) = costmap.cell_of(p)?;
+                field.travel_time_s(kx, ky)
+            },
+            &self.blacklist,
+            now,
+        );
+        let mut best = goal.map(|g| (g.travel_time_s, g.point));
+        for (k, aisle) in self.tracker.aisles().iter().enumerate() {
+            // Context near an aisle is not proof its sign was read: posters and packaging
+            // (the real store's clutter) stand near every aisle.
+            let read = self.aisle_read.get(k).copied().unwrap_or(false);
+            let centre = aisle.center();
+            if read || self.blacklist.contains(centre, now) {
+                continue;
+            }
+            let Some(t) = self.travel_time(centre) else {
+                continue;
+            };
+            if best.is_none_or(|(bt, _)| t < bt) {
+                best = Some((t, centre));
+            }
+        }
+        best.map(|(_, p)| p)
+    }
+
+    /// True when an unread aisle is only blacklisted for now (it will be retried).
+    fn unread_aisle_waiting(&self, now: Timestamp) -> bool {
+        self.tracker.aisles().iter().enumerate().any(|(k, a)| {
+            !self.aisle_read.get(k).copied().unwrap_or(false)
+                && self.blacklist.contains(a.center(), now)
+        })
+    }
+
+    /// Marks the aisles whose middle the robot is near as read.
+    fn mark_read_aisles(&mut self, pose: Pose2) {
+        let n = self.tracker.aisles().len();
+        if self.aisle_read.len() < n {
+            self.aisle_read.resize(n, false);
+        }
+        for (k, aisle) in self.tracker.aisles().iter().enumerate() {
+            if distance([pose.x, pose.y], aisle.center()) < AISLE_VIEW_RADIUS_M
+                && let Some(r) = self.aisle_read.get_mut(k)
+            {
+                *r = true;
+            }
+        }
+    }
+
+    /// Checks the current goal: reached, stalled, or unreachable.
+    fn check_goal(&mut self, now: Timestamp, pose: Pose2) -> Option<Event<'static>> {
+        let here = [pose.x, pose.y];
+        let goal = self.goal.as_mut()?;
+        // Bounded by the via points.
+        while goal
+            .via
+            .front()
+            .is_some_and(|v| distance(here, *v) < VIA_TOLERANCE_M)
+        {
+            goal.via.pop_front();
+            goal.path.clear();
+            goal.best_distance = goal
+                .via
+                .front()
+                .map_or(distance(here, goal.point), |v| distance(here, *v));
+            goal.progress_at = now.micros();
+        }
+        let target = goal.via.front().copied().unwrap_or(goal.point);
+        let d = distance(here, target);
+        if d < goal.best_distance - 0.2 {
+            goal.best_distance = d;
+            goal.progress_at = now.micros();
+        }
+        let tolerance = if goal.kind == GoalKind::Frontier {
+            // A frontier is reached once the robot is near enough to see past it.
+            GOAL_TOLERANCE_M * 2.0
+        } else {
+            GOAL_TOLERANCE_M
+        };
+        if d < tolerance && goal.via.is_empty() {
+            self.goal = None;
+            return Some(Event::GoalReached { now });
+        }
+        let failed = if goal.plan_failures >= PLAN_FAILURES {
+            Some(FailReason::NoPath)
+        } else if now.micros() - goal.progress_at > STALL_US {
+            Some(FailReason::Blocked)
+        } else {
+            None
+        };
+        if let Some(reason) = failed {
+            if goal.kind == GoalKind::Frontier {
+                // An unread aisle's middle is retried sooner (a shopper was in the way) and
+                // given up after AISLE_VISIT_TRIES; a frontier cell is avoided longer.
+                let aisle = self
+                    .tracker
+                    .aisles()
+                    .iter()
+                    .position(|a| distance(a.center(), goal.point) < 0.05);
+                let duration = match aisle {
+                    Some(k) => {
+                        if self.aisle_visit_failures.len() <= k {
+                            self.aisle_visit_failures.resize(k + 1, 0);
+                        }
+                        if let Some(f) = self.aisle_visit_failures.get_mut(k) {
+                            *f = f.saturating_add(1);
+                            if *f >= AISLE_VISIT_TRIES
+                                && let Some(r) = self.aisle_read.get_mut(k)
+                            {
+                                *r = true;
+                            }
+                        }
+                        AISLE_RETRY_US
+                    }
+                    None => FRONTIER_BLACKLIST_US,
+                };
+                // A full blacklist replaces its oldest entry; a bad point is not listed.
+                let _ = self.blacklist.add(goal.point, 0.5, now, duration);
+            }
+            self.goal = None;
+            return Some(Event::GoalFailed { now, reason });
+        }
+        None
+    }
+
+    /// The velocity the controller asks for this tick.
+    fn motion(&mut self, now: Timestamp, pose: Pose2) -> Twist {
+        self.last_control = String::from("-");
+        match self.command {
+            Some(Command::Hold | Command::Stop) | None => return Twist::ZERO,
+            Some(Command::RecoverLocalization) => {
+                return Twist {
+                    linear_mps: 0.0,
+                    angular_rps: 0.3,
+                };
+            }
+            _ => {}
+        }
+        let inverse = pose.inverse();
+        let obstacles: Vec<[f32; 2]> = self
+            .raw_scan
+            .as_deref()
+            .map(|s| {
+                (0..s.len())
+                    .filter_map(|i| s.hit_point(i))
+                    .filter(|p| p[0].hypot(p[1]) < self.config.controller.obstacle_range_m)
+                    .collect()
+            })
+            .unwrap_or_default();
+        let people: Vec<[f32; 2]> = self
+            .people()
+            .iter()
+            .map(|p| inverse.transform_point(*p))
+            .collect();
+        let Some(goal) = self.goal.as_mut() else {
+            return Twist::ZERO;
+        };
+        if now.micros() - goal.planned_at >= PLAN_PERIOD_US || goal.path.is_empty() {
+            goal.planned_at = now.micros();
+            match self.costmap.as_ref().map(|c| {
+                let target = goal.via.front().copied().unwrap_or(goal.point);
+                plan(c, [pose.x, pose.y], target, &self.config.planner)
+            }) {
+                Some(Ok(p)) => {
+                    // A way to the next point of a traverse much longer than the straight
+                    // line goes round: something blocks the aisle.
+                    let target = goal.via.front().copied().unwrap_or(goal.point);
+                    if goal.kind == GoalKind::Traverse
+                        && p.length_m > 1.5 * distance([pose.x, pose.y], target) + 1.0
+                    {
+                        self.outcome.detours += 1;
+                    }
+                    goal.path = p.points;
+                    goal.plan_failures = 0;
+                }
+                Some(Err(_)) => {
+                    self.outcome.plan_failures += 1;
+                    if goal.via.pop_front().is_some() {
+                        // A point on the axis that cannot be reached (a person stands on it):
+                        // go on to the next one; re-plan at once.
+                        goal.planned_at = i64::MIN / 2;
+                    } else {
+                        goal.plan_failures += 1;
+                    }
+                }
+                None => {}
+            }
+        }
+        if goal.path.is_empty() {
+            return Twist::ZERO;
+        }
+        let out = self
+            .controller
+            .step(pose, self.velocity, &goal.path, &obstacles, &people);
+        if matches!(out.status, ControlStatus::Braking(_)) {
+            self.outcome.brakes += 1;
+        }
+        self.last_control = format!("{:?}", out.status);
+        // Recovery (move_base has its own): a QP that keeps answering "stand still" while a
+        // path lies ahead is caught in a local minimum of its soft margins (a shelf corner the
+        // path passes). After STUCK_US of that, a slow pure-pursuit step along the path for
+        // RECOVERY_US; the command gate's stop zone still guards every command.
+        let still = out.linear_mps.abs() < 0.01 && out.angular_rps.abs() < 0.05;
+        let moving_on = !matches!(out.status, ControlStatus::Arrived);
+        if still && moving_on && people.iter().all(|p| p[0].hypot(p[1]) > 1.0) {
+            let since = *self.stuck_since.get_or_insert(now.micros());
+            if now.micros() - since > STUCK_US {
+                self.recover_until = now.micros() + RECOVERY_US;
+                self.stuck_since = None;
+                self.outcome.recoveries += 1;
+            }
+        } else {
+            self.stuck_since = None;
+        }
+        if now.micros() < self.recover_until {
+            self.last_control = String::from("Recovery");
+            return pure_pursuit(pose, &goal.path);
+        }
+        Twist {
+            linear_mps: out.linear_mps,
+            angular_rps: out.angular_rps,
+        }
+    }
+}
+
+/// Standing still this long with a path ahead starts a recovery (µs).
+pub const STUCK_US: i64 = 4_000_000;
+/// A recovery lasts this long (µs).
+pub const RECOVERY_US: i64 = 3_000_000;
+/// Speed of a recovery step (m/s).
+pub const RECOVERY_SPEED_MPS: f32 = 0.15;
+
+/// Pure pursuit toward the path point 0.5 m ahead of the nearest one, slowly; turns in place
+/// first when that point is more than 60° off the heading.
+fn pure_pursuit(pose: Pose2, path: &[[f32; 2]]) -> Twist {
+    let here = [pose.x, pose.y];
+    let nearest = path
+        .iter()
+        .enumerate()
+        .min_by(|a, b| distance(here, *a.1).total_cmp(&distance(here, *b.1)))
+        .map_or(0, |(i, _)| i);
+    let target = path
+        .iter()
+        .skip(nearest)
+        .find(|p| distance(here, **p) > 0.5)
+        .or(path.last())
+        .copied()
+        .unwrap_or(here);
+    let bearing = (target[1] - pose.y).atan2(target[0] - pose.x) - pose.theta;
+    let bearing = bearing.sin().atan2(bearing.cos());
+    let angular_rps = (1.5 * bearing).clamp(-0.8, 0.8);
+    let linear_mps = if bearing.abs() > 1.05 {
+        0.0
+    } else {
+        RECOVERY_SPEED_MPS * bearing.cos()
+    };
+    Twist {
+        linear_mps,
+        angular_rps,
+    }
+}

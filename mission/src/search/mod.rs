@@ -1,0 +1,19 @@
+//! `contextslam search`: the grocery robot's main job (paper §3, Figure 1), closed loop.
+//!
+//! | file | what |
+//! | --- | --- |
+//! | [`host`] | the robot as the loop sees it: the HAL traits and time; the simulator's host |
+//! | [`catalogue`] | the product catalogue and the shopping list resolved against it |
+//! | [`mission_loop`] | the 10 Hz loop of Figure 1 |
+//! | [`search_command`] | `contextslam search`: one search, its report and pictures |
+//! | [`context_map_svg`] | the context map picture (Figures 10, 12) |
+//! | [`bench_search`] | `contextslam bench search`: §5.2's trials and generated stores |
+
+#[cfg(feature = "sim")]
+pub mod bench_search;
+pub mod catalogue;
+pub mod context_map_svg;
+pub mod host;
+pub mod mission_loop;
+#[cfg(feature = "sim")]
+pub mod search_command;

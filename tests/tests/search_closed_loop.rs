@@ -1,0 +1,117 @@
+//! The grocery robot, closed loop (issue 5): `contextslam search` on the simulator, judged by
+//! the simulator's referee from ground truth.
+//!
+//! - the bare command's default (store-like, tea, cereal, pasta) finds every product, comes
+//!   home, and touches nothing;
+//! - shoppers standing across an aisle make the robot re-plan round through the other aisle,
+//!   and the product behind them is still found;
+//! - a lidar that falls silent mid-search ends the mission in Safe Stop with the robot at rest.
+
+use contextslam_mission::search::search_command::{SearchOptions, SearchRun, run_search};
+use contextslam_tests::committed_settings;
+use std::path::PathBuf;
+
+fn world_file(name: &str) -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("worlds")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn search(options: &SearchOptions) -> SearchRun {
+    run_search(&committed_settings(), options).expect("the search runs")
+}
+
+#[test]
+fn the_bare_default_search_finds_every_product_and_comes_home() {
+    let run = search(&SearchOptions::default());
+    let r = &run.report;
+    assert_eq!(r.products.len(), 3);
+    for p in &r.products {
+        assert!(p.found, "{} not found: {r:#?}", p.name);
+        assert!(p.attempts >= 1);
+    }
+    assert!(r.returned_home, "not home: {}", r.terminal_state);
+    assert_eq!(r.terminal_state, "done: all found");
+    assert_eq!(r.collisions, 0);
+    assert_eq!(r.false_reports, 0);
+    // Aisle detection on the map it built: the store's three 1.8 m aisles, each with its sign's
+    // strings (Eq. 20) — tea, cereal and pasta each in exactly one aisle.
+    let aisles: Vec<_> = r
+        .aisles
+        .iter()
+        .filter(|a| (a.width_m - 1.8).abs() < 0.15 && !a.context.is_empty())
+        .collect();
+    assert!(aisles.len() >= 3, "{:#?}", r.aisles);
+    for item in ["tea", "cereal", "pasta"] {
+        let holding = aisles
+            .iter()
+            .filter(|a| a.interest.iter().any(|i| i == item))
+            .count();
+        assert_eq!(holding, 1, "{item}: {:#?}", r.aisles);
+    }
+    // At rest at the end.
+    assert!(r.final_speed_mps.abs() < 0.02, "{}", r.final_speed_mps);
+}
+
+#[test]
+fn shoppers_blocking_an_aisle_force_a_replan_and_the_product_is_still_found() {
+    let options = SearchOptions {
+        world: world_file("two-aisles-blocked.toml"),
+        products: vec!["bleach".into()],
+        ..SearchOptions::default()
+    };
+    let run = search(&options);
+    let r = &run.report;
+    assert!(r.products[0].found, "{r:#?}");
+    assert_eq!(r.collisions, 0);
+    let clearance = r.min_person_clearance_m.expect("people are in this world");
+    assert!(clearance >= 0.25, "clearance {clearance}");
+    // The truth: the robot reached the back half of aisle A (x < 2.3, y > 9), which it can reach
+    // only round through aisle B and the back cross-aisle, and it never passed the shoppers
+    // standing across aisle A at y = 8.
+    let in_back_of_a = run
+        .truth
+        .iter()
+        .any(|&(_, x, y, _)| x < 2.3 && y > 9.0 && y < 14.5);
+    assert!(in_back_of_a, "never in the back half of aisle A");
+    let through = run
+        .truth
+        .iter()
+        .any(|&(_, x, y, _)| x < 2.3 && (y - 8.0).abs() < 0.3);
+    assert!(!through, "drove through the shoppers");
+    let through_b = run
+        .truth
+        .iter()
+        .any(|&(_, x, y, _)| x > 2.8 && (y - 8.0).abs() < 0.5);
+    assert!(through_b, "did not go round through aisle B");
+}
+
+#[test]
+fn a_lidar_that_falls_silent_ends_in_safe_stop_at_rest() {
+    let options = SearchOptions {
+        lidar_dies_at_s: Some(20.0),
+        ..SearchOptions::default()
+    };
+    let run = search(&options);
+    let r = &run.report;
+    assert_eq!(r.terminal_state, "done: safe stop", "{r:#?}");
+    assert!(r.final_speed_mps.abs() < 0.02, "{}", r.final_speed_mps);
+    assert_eq!(r.final_command, (0.0, 0.0));
+    assert_eq!(r.collisions, 0);
+    // It stopped soon after the lidar died: the gate's 0.5 s staleness plus the deliberation's
+    // 5 s Safe-Stop timeout, and the second of coming to rest.
+    assert!(r.total_time_s < 20.0 + 8.0, "{}", r.total_time_s);
+    // The robot did not move after the gate saw the lidar stale.
+    let moved_after = run
+        .truth
+        .windows(2)
+        .filter(|w| w[0].0 > 21_500_000)
+        .map(|w| (w[1].1 - w[0].1).hypot(w[1].2 - w[0].2))
+        .sum::<f32>();
+    assert!(
+        moved_after < 0.3,
+        "moved {moved_after} m after the lidar died"
+    );
+}
