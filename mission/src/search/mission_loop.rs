@@ -265,6 +265,9 @@ struct Goal {
     /// Points to pass on the way, in order (a traverse follows the aisle's axis).
     via: VecDeque<[f32; 2]>,
     path: Vec<[f32; 2]>,
+    /// Length of the last plan to the current target (m): progress is measured along the
+    /// way, so a detour round a blocked aisle is not taken for a stall.
+    plan_length: Option<f32>,
     planned_at: i64,
     plan_failures: u32,
     best_distance: f32,
@@ -941,6 +944,7 @@ impl Loop<'_> {
                 point,
                 via,
                 path: Vec::new(),
+                plan_length: None,
                 planned_at: i64::MIN / 2,
                 plan_failures: 0,
                 best_distance: distance(here, point),
@@ -1048,6 +1052,7 @@ impl Loop<'_> {
         {
             goal.via.pop_front();
             goal.path.clear();
+            goal.plan_length = None;
             goal.best_distance = goal
                 .via
                 .front()
@@ -1056,8 +1061,9 @@ impl Loop<'_> {
         }
         let target = goal.via.front().copied().unwrap_or(goal.point);
         let d = distance(here, target);
-        if d < goal.best_distance - 0.2 {
-            goal.best_distance = d;
+        let along = goal.plan_length.unwrap_or(d);
+        if along < goal.best_distance - 0.2 {
+            goal.best_distance = along;
             goal.progress_at = now.micros();
         }
         let tolerance = if goal.kind == GoalKind::Frontier {
@@ -1159,6 +1165,12 @@ impl Loop<'_> {
                     {
                         self.outcome.detours += 1;
                     }
+                    if goal.plan_length.is_none() {
+                        // The first way to this target sets the yardstick of progress.
+                        goal.best_distance = p.length_m;
+                        goal.progress_at = now.micros();
+                    }
+                    goal.plan_length = Some(p.length_m);
                     goal.path = p.points;
                     goal.plan_failures = 0;
                 }
@@ -1166,8 +1178,12 @@ impl Loop<'_> {
                     self.outcome.plan_failures += 1;
                     if goal.via.pop_front().is_some() {
                         // A point on the axis that cannot be reached (a person stands on it):
-                        // go on to the next one; re-plan at once.
+                        // go on to the next one; re-plan at once; progress is measured to it
+                        // afresh.
                         goal.planned_at = i64::MIN / 2;
+                        goal.plan_length = None;
+                        goal.best_distance = f32::INFINITY;
+                        goal.progress_at = now.micros();
                     } else {
                         goal.plan_failures += 1;
                     }
@@ -1189,8 +1205,8 @@ impl Loop<'_> {
         // path lies ahead is caught in a local minimum of its soft margins (a shelf corner the
         // path passes). After STUCK_US of that, a slow pure-pursuit step along the path for
         // RECOVERY_US; the command gate's stop zone still guards every command.
-        let still = out.linear_mps.abs() < 0.01 && out.angular_rps.abs() < 0.05;
-        let moving_on = !matches!(out.status, ControlStatus::Arrived);
+        let still = out.linear_mps.abs() < 0.01;
+        let moving_on = matches!(out.status, ControlStatus::Tracking);
         if still && moving_on && people.iter().all(|p| p[0].hypot(p[1]) > 1.0) {
             let since = *self.stuck_since.get_or_insert(now.micros());
             if now.micros() - since > STUCK_US {
