@@ -224,21 +224,18 @@ pub struct BenchSearchOptions {
     pub progress: bool,
 }
 
-fn combinations(items: &[&str]) -> Vec<Vec<String>> {
-    // All 3- and 4-item subsets of four items, in a fixed order (the paper's queries).
-    let mut out = Vec::new();
-    for skip in (0..items.len()).rev() {
-        out.push(
-            items
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != skip)
-                .map(|(_, s)| (*s).to_owned())
-                .collect(),
-        );
-    }
-    out.push(items.iter().map(|s| (*s).to_owned()).collect());
-    out
+/// The lists of a paper table's trials, in its order (`None` columns are not on the list).
+fn paper_lists(table: &[([Option<u8>; 4], f64)], columns: [&str; 4]) -> Vec<Vec<String>> {
+    table
+        .iter()
+        .map(|(row, _)| {
+            row.iter()
+                .zip(columns)
+                .filter(|(a, _)| a.is_some())
+                .map(|(_, c)| c.to_owned())
+                .collect()
+        })
+        .collect()
 }
 
 /// The trials of the benchmark.
@@ -246,30 +243,46 @@ fn combinations(items: &[&str]) -> Vec<Vec<String>> {
 pub fn trials(options: &BenchSearchOptions) -> Vec<Trial> {
     let want = |g: &str| options.groups.is_empty() || options.groups.iter().any(|x| x == g);
     let mut out = Vec::new();
-    let store_like = combinations(&["tea", "cereal", "pasta", "household"]);
-    let real = combinations(&["crackers", "cereal", "granola", "honey"]);
-    for (group, world, people, queries, repeats) in [
-        ("store-like", "store-like", 0, &store_like, 2),
-        ("store-like-people", "store-like", 3, &store_like, 2),
-        ("real-store", "real-store", 0, &real, 1),
-        ("real-store-people", "real-store", 2, &real, 1),
+    // The paper's own lists, trial by trial, so our Tables 1 and 2 sit row by row beside its.
+    let store_cols = ["tea", "cereal", "pasta", "household"];
+    let real_cols = ["crackers", "cereal", "granola", "honey"];
+    for (group, world, people, lists) in [
+        (
+            "store-like",
+            "store-like",
+            0,
+            paper_lists(&PAPER_TABLE1[0], store_cols),
+        ),
+        (
+            "store-like-people",
+            "store-like",
+            3,
+            paper_lists(&PAPER_TABLE1[1], store_cols),
+        ),
+        (
+            "real-store",
+            "real-store",
+            0,
+            paper_lists(&PAPER_TABLE2[0], real_cols),
+        ),
+        (
+            "real-store-people",
+            "real-store",
+            2,
+            paper_lists(&PAPER_TABLE2[1], real_cols),
+        ),
     ] {
         if !want(group) {
             continue;
         }
-        let mut seed = 1;
-        for r in 0..repeats {
-            for q in queries {
-                let _ = r;
-                out.push(Trial {
-                    group: group.to_owned(),
-                    world: world.to_owned(),
-                    products: q.clone(),
-                    people,
-                    seed,
-                });
-                seed += 1;
-            }
+        for (k, list) in lists.into_iter().enumerate() {
+            out.push(Trial {
+                group: group.to_owned(),
+                world: world.to_owned(),
+                products: list,
+                people,
+                seed: k as u64 + 1,
+            });
         }
     }
     if want("generated") {
@@ -593,4 +606,40 @@ pub fn figures_table(value: &serde_json::Value) -> String {
 #[must_use]
 pub fn default_out() -> PathBuf {
     Path::new("out").join("bench-search")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_papers_figures_recompute_from_its_tables() {
+        // §5.2.1: 1.06 and 1.34 searches per product; §5.2.2: 1.06 and 1.44.
+        let r = |x: f64| (x * 100.0).round() / 100.0;
+        assert_eq!(r(paper_figures(&PAPER_TABLE1[0]).0), 1.06);
+        assert_eq!(r(paper_figures(&PAPER_TABLE1[1]).0), 1.34);
+        assert_eq!(r(paper_figures(&PAPER_TABLE2[0]).0), 1.06);
+        assert_eq!(r(paper_figures(&PAPER_TABLE2[1]).0), 1.44);
+        // Time per product by our formula (the paper prints 79.5 s, a sum over 30 products).
+        assert!((paper_figures(&PAPER_TABLE1[0]).1 - 75.29).abs() < 0.01);
+    }
+
+    #[test]
+    fn the_trials_are_the_papers_lists_and_the_generated_stores() {
+        let options = BenchSearchOptions {
+            out: PathBuf::from("x"),
+            groups: Vec::new(),
+            generated: 100,
+            threads: 1,
+            catalogue: None,
+            progress: false,
+        };
+        let t = trials(&options);
+        assert_eq!(t.len(), 10 + 10 + 5 + 5 + 100);
+        assert_eq!(t[0].products, ["tea", "cereal", "pasta"]);
+        assert_eq!(t[2].products, ["cereal", "pasta", "household"]);
+        assert_eq!(t[8].products.len(), 4);
+        let real: Vec<_> = t.iter().filter(|x| x.group == "real-store").collect();
+        assert_eq!(real[1].products, ["cereal", "granola", "honey"]);
+    }
 }
