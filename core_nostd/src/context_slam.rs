@@ -206,6 +206,18 @@ pub struct FilterStats {
     pub landmark_updates_rejected: u64,
 }
 
+/// What every particle's step of one update shares: the map layout, the scan and its prepared
+/// points, the odometry increment, the prepared text observations and the update's index.
+#[derive(Clone, Copy)]
+struct UpdateInputs<'s, const N: usize> {
+    layout: &'s PyramidLayout,
+    scan: &'s LaserScan<N>,
+    u: &'s Pose2,
+    n_points: usize,
+    prepared: &'s [PreparedText],
+    update_index: u32,
+}
+
 #[derive(Clone, Copy)]
 struct PreparedText {
     id: TextId,
@@ -707,8 +719,16 @@ impl<'a> ContextSlam<'a> {
         let n_texts = self.prepare_texts(odometry, texts, &mut prepared);
         let prepared = prepared.get(..n_texts).unwrap_or(&[]);
         let update_index = self.stats.updates.saturating_add(1);
+        let inputs = UpdateInputs {
+            layout: &layout,
+            scan,
+            u,
+            n_points,
+            prepared,
+            update_index,
+        };
         for k in 0..self.n {
-            self.update_particle(k, &layout, scan, u, n_points, prepared, update_index)?;
+            self.update_particle(k, &inputs)?;
         }
         let norm = normalize(self.log_weights, self.weights);
         self.stats.non_finite_weights = self
@@ -733,17 +753,19 @@ impl<'a> ContextSlam<'a> {
     }
 
     /// Algorithm 1's loop body for particle `k`.
-    #[allow(clippy::too_many_arguments)]
     fn update_particle<const N: usize>(
         &mut self,
         k: usize,
-        layout: &PyramidLayout,
-        scan: &LaserScan<N>,
-        u: &Pose2,
-        n_points: usize,
-        prepared: &[PreparedText],
-        update_index: u32,
+        inputs: &UpdateInputs<'_, N>,
     ) -> Result<(), SlamError> {
+        let UpdateInputs {
+            layout,
+            scan,
+            u,
+            n_points,
+            prepared,
+            update_index,
+        } = *inputs;
         let slot = self.slot(k);
         let particle = *self
             .particles
@@ -1030,7 +1052,11 @@ impl<'a> ContextSlam<'a> {
             let s_l = i_us.saturating_mul(lpp)..i_us.saturating_mul(lpp).saturating_add(live);
             let d_l = k.saturating_mul(lpp)..k.saturating_mul(lpp).saturating_add(live);
             if let (Some(sl), Some(dl)) = (old_l.get(s_l), new_l.get_mut(d_l)) {
-                dl.copy_from_slice(sl);
+                // Element by element, not `copy_from_slice`: the two ranges have the same
+                // length, but the compiler cannot see it and keeps a panic path for a mismatch.
+                for (d, s) in dl.iter_mut().zip(sl) {
+                    *d = *s;
+                }
             }
             if let Some(p) = new_p.get_mut(k) {
                 *p = src;

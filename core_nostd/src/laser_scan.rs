@@ -23,7 +23,8 @@ pub enum BeamClass {
     Hit,
     /// The sensor reported no return: the beam saw free space up to some distance.
     NoReturn,
-    /// NaN, infinite, negative, below `min_range` or beyond `max_range`: never used.
+    /// NaN, infinite, negative, below `min_range` or beyond `max_range`, or a beam whose
+    /// bearing or endpoint is not finite (a huge increment, a sensor far out): never used.
     #[default]
     Invalid,
 }
@@ -90,7 +91,8 @@ pub enum ScanError {
 ///
 /// Invariant: `len ≤ N`; for every beam `i < len`, `weight[i]` is in [0, 1]; a beam classed
 /// [`BeamClass::Hit`] has a finite range in `[min_range, max_range]` and finite robot-frame
-/// endpoint; the counts add up to `len`. Checked by [`LaserScan::is_valid`].
+/// endpoint; a beam classed [`BeamClass::NoReturn`] has a finite direction; the counts add up
+/// to `len`. Checked by [`LaserScan::is_valid`].
 #[derive(Clone, Debug)]
 pub struct LaserScan<const N: usize> {
     stamp: Timestamp,
@@ -153,15 +155,24 @@ impl<const N: usize> LaserScan<N> {
             // Bearing from the index, not a running sum, so no error accumulates.
             let bearing = geometry.angle_min + geometry.angle_increment * i as f32;
             let (s, c) = libm::sincosf(sensor_theta + bearing);
+            // A finite geometry can still give a non-finite bearing (a huge increment times
+            // the index) or endpoint (a sensor far out): such a beam has no direction or no
+            // place, so it is invalid, whatever it reads.
+            let finite_dir = s.is_finite() && c.is_finite();
+            let (ox, oy) = (geometry.sensor_pose.x, geometry.sensor_pose.y);
             let (class, range) = match *reading {
-                BeamReading::NoReturn => (BeamClass::NoReturn, geometry.max_range),
-                BeamReading::Range(r) => {
-                    if r.is_finite() && r >= geometry.min_range && r <= geometry.max_range {
-                        (BeamClass::Hit, r)
-                    } else {
-                        (BeamClass::Invalid, 0.0)
-                    }
+                BeamReading::NoReturn if finite_dir => (BeamClass::NoReturn, geometry.max_range),
+                BeamReading::Range(r)
+                    if finite_dir
+                        && r.is_finite()
+                        && r >= geometry.min_range
+                        && r <= geometry.max_range
+                        && (ox + r * c).is_finite()
+                        && (oy + r * s).is_finite() =>
+                {
+                    (BeamClass::Hit, r)
                 }
+                _ => (BeamClass::Invalid, 0.0),
             };
             let w_in = weights.and_then(|w| w.get(i)).copied().unwrap_or(1.0);
             let (w, clamped) = sanitize_weight(w_in);
@@ -317,15 +328,24 @@ impl<const N: usize> LaserScan<N> {
             }
             match b.class {
                 BeamClass::Hit => {
+                    let o = self.origin();
+                    let end = [o[0] + b.range * b.dir[0], o[1] + b.range * b.dir[1]];
                     if !(b.range.is_finite()
                         && b.range >= self.geometry.min_range
-                        && b.range <= self.geometry.max_range)
+                        && b.range <= self.geometry.max_range
+                        && end[0].is_finite()
+                        && end[1].is_finite())
                     {
                         return false;
                     }
                     counts.hits = counts.hits.saturating_add(1);
                 }
-                BeamClass::NoReturn => counts.no_return = counts.no_return.saturating_add(1),
+                BeamClass::NoReturn => {
+                    if !(b.dir[0].is_finite() && b.dir[1].is_finite()) {
+                        return false;
+                    }
+                    counts.no_return = counts.no_return.saturating_add(1);
+                }
                 BeamClass::Invalid => counts.invalid = counts.invalid.saturating_add(1),
             }
         }
@@ -381,6 +401,42 @@ mod tests {
         assert_eq!(s.counts().no_return, 1);
         assert!(s.is_valid());
         assert_eq!(s.beam(5).unwrap().class, BeamClass::Hit);
+    }
+
+    /// A finite geometry whose bearings overflow (the fuzzer's input through a CARMEN
+    /// `ROBOTLASER1` line: increment 3e38) or a sensor so far out that an endpoint overflows:
+    /// those beams are invalid and counted, so no consumer (the gate above all) meets a NaN.
+    #[test]
+    fn beams_without_a_finite_direction_or_endpoint_are_invalid() {
+        let mut g = geometry();
+        g.angle_min = 0.0;
+        g.angle_increment = 3e38;
+        let r = [
+            BeamReading::Range(1.0),
+            BeamReading::Range(1.1),
+            BeamReading::Range(1.2),
+            BeamReading::NoReturn,
+        ];
+        let s = LaserScan::<4>::new(Timestamp(0), g, &r, None).unwrap();
+        assert!(s.is_valid());
+        for i in 0..4 {
+            if let Some(p) = s.hit_point(i) {
+                assert!(p[0].is_finite() && p[1].is_finite(), "beam {i}: {p:?}");
+            }
+        }
+        assert_eq!(
+            s.counts().hits + s.counts().no_return + s.counts().invalid,
+            4
+        );
+        assert!(s.counts().invalid >= 2, "{:?}", s.counts());
+        let mut far = geometry();
+        far.angle_min = 0.0;
+        far.max_range = 3e38;
+        far.sensor_pose = Pose2::new(2e38, 0.0, 0.0);
+        let s = LaserScan::<4>::new(Timestamp(0), far, &[BeamReading::Range(2e38)], None).unwrap();
+        assert!(s.is_valid());
+        assert_eq!(s.counts().invalid, 1);
+        assert_eq!(s.hit_point(0), None);
     }
 
     #[test]

@@ -1135,8 +1135,8 @@ pub fn pair_legs(
                 let cb = clusters.get(b).map_or(ca.centroid, |c| c.centroid);
                 Person {
                     position: [
-                        0.5 * (ca.centroid[0] + cb[0]),
-                        0.5 * (ca.centroid[1] + cb[1]),
+                        0.5 * ca.centroid[0] + 0.5 * cb[0],
+                        0.5 * ca.centroid[1] + 0.5 * cb[1],
                     ],
                     legs: [la, u8::try_from(b).unwrap_or(u8::MAX)],
                     single_leg: false,

@@ -51,6 +51,8 @@ pub enum GridError {
     },
     /// The tile arena failed (full: the map needs more tiles than it was given).
     Arena(ArenaError),
+    /// The update parameters break their invariant ([`GridUpdateParams::is_valid`]).
+    BadParams,
 }
 
 impl From<ArenaError> for GridError {
@@ -704,7 +706,9 @@ impl GridWriter<'_, '_> {
             .cells_mut(self.cached_index)
             .ok_or(GridError::Arena(ArenaError::DanglingRef))?;
         if let Some(c) = cells.get_mut(in_tile_offset(cx, cy)) {
-            *c = c.saturating_add(delta).clamp(min, max);
+            // `max(min).min(max)`, not `clamp`: clamp panics when min > max. The callers
+            // check `GridUpdateParams::is_valid` first, so min < 0 < max here anyway.
+            *c = c.saturating_add(delta).max(min).min(max);
         }
         self.updates = self.updates.saturating_add(1);
         Ok(())
@@ -810,6 +814,9 @@ pub fn integrate_scan<const N: usize>(
     scan: &LaserScan<N>,
     params: &GridUpdateParams,
 ) -> Result<IntegrateStats, GridError> {
+    if !params.is_valid() {
+        return Err(GridError::BadParams);
+    }
     if table.len() != layout.tile_count() {
         return Err(GridError::BadTable);
     }
@@ -827,6 +834,9 @@ pub fn integrate_scan_pyramid<const N: usize>(
     scan: &LaserScan<N>,
     params: &GridUpdateParams,
 ) -> Result<IntegrateStats, GridError> {
+    if !params.is_valid() {
+        return Err(GridError::BadParams);
+    }
     if table.len() != pyramid.tile_count() {
         return Err(GridError::BadTable);
     }
@@ -1038,6 +1048,53 @@ mod tests {
                 Err(e) => prop_assert!(false, "unexpected {:?}", e),
             }
         }
+    }
+
+    /// Parameters that break their invariant (here `min > max`, which would make a clamp panic)
+    /// are refused before any cell changes, by both entry points.
+    #[test]
+    fn invalid_update_params_are_refused_and_change_nothing() {
+        let pyramid = PyramidLayout::new(0.1, [0.0, 0.0], 4.0, 4.0, 2).unwrap();
+        let layout = *pyramid.layout(0).unwrap();
+        let mut tiles = vec![UNKNOWN_TILE; 16];
+        let mut refs = vec![0u32; 16];
+        let mut free = vec![0u32; 16];
+        let mut arena = TileArena::new(&mut tiles, &mut refs, &mut free).unwrap();
+        let g = ScanGeometry {
+            angle_min: 0.0,
+            angle_increment: 0.01,
+            min_range: 0.1,
+            max_range: 30.0,
+            sensor_pose: Pose2::IDENTITY,
+        };
+        let scan = LaserScan::<4>::new(Timestamp(0), g, &[BeamReading::Range(1.0)], None).unwrap();
+        let pose = Pose2::new(2.0, 2.0, 0.0);
+        for bad in [
+            GridUpdateParams {
+                min: 5,
+                max: -5,
+                ..params()
+            },
+            GridUpdateParams { hit: 0, ..params() },
+            GridUpdateParams {
+                max_usable_range: f32::NAN,
+                ..params()
+            },
+        ] {
+            let mut table = vec![TileRef::NONE; layout.tile_count()];
+            assert_eq!(
+                integrate_scan(&layout, &mut arena, &mut table, &pose, &scan, &bad),
+                Err(GridError::BadParams)
+            );
+            assert!(table.iter().all(|t| t.is_none()));
+            let mut table = vec![TileRef::NONE; pyramid.tile_count()];
+            assert_eq!(
+                integrate_scan_pyramid(&pyramid, &mut arena, &mut table, &pose, &scan, &bad),
+                Err(GridError::BadParams)
+            );
+            assert!(table.iter().all(|t| t.is_none()));
+        }
+        assert_eq!(arena.live(), 0);
     }
 
     #[test]

@@ -159,8 +159,10 @@ impl<'a> PlanningGrid<'a> {
     pub fn cell_of(&self, p: [f32; 2]) -> Option<(u32, u32)> {
         let fx = libm::floorf((p[0] - self.origin[0]) / self.resolution);
         let fy = libm::floorf((p[1] - self.origin[1]) / self.resolution);
-        // NaN fails both comparisons; the upper bound keeps the casts exact.
-        if !(fx >= 0.0 && fy >= 0.0 && fx < self.width as f32 && fy < self.height as f32) {
+        // NaN fails the comparisons. The upper bound is checked on the integers: `width as
+        // f32` rounds for widths above 2²⁴, which would turn away points of the last cells.
+        // A float cast to u32 saturates (2³² and above give u32::MAX ≥ width, also refused).
+        if !(fx >= 0.0 && fy >= 0.0) {
             return None;
         }
         let (cx, cy) = (fx as u32, fy as u32);

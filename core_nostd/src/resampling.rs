@@ -18,9 +18,10 @@ pub enum ResampleError {
 /// against the cumulative sums scaled by `M`, index `i` is chosen once for every pointer in
 /// `[M·C_{i−1}, M·C_i)`.
 ///
-/// Postcondition: exactly `M` indices, each `< weights.len()`, in non-decreasing order; every
-/// particle with `M · q_i ≥ S` (quantised weight at least 1/M) appears at least once. If every
-/// weight quantises to 0 the output is `0, 1, 2, …` cyclically.
+/// Postcondition: exactly `M` indices, each `< weights.len()`; every particle with
+/// `M · q_i ≥ S` (quantised weight at least 1/M) appears at least once. When some weight
+/// quantises above 0 the indices are in non-decreasing order; when every weight quantises to
+/// 0 the output is `0, 1, 2, …` cyclically (so it decreases where it wraps, if `M > n`).
 pub fn low_variance(
     weights: &[f32],
     out: &mut [u16],

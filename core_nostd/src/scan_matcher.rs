@@ -411,7 +411,9 @@ impl Objective<'_, '_, '_> {
             n_sample = n_sample.saturating_add(1);
         }
         let used = sample.get_mut(..n_sample).unwrap_or(&mut []);
-        used.sort_unstable_by(f32::total_cmp);
+        // Insertion sort of at most 64 values: `sort_unstable_by` keeps a panic path for an
+        // inconsistent order (the optimiser cannot see that `total_cmp` is total).
+        insertion_sort(used);
         let median = used.get(n_sample / 2).copied().unwrap_or(1.0).max(1.0);
         let d_theta = cell / median;
         let steps = |half: f32, step: f32, cap: i32| -> i32 {
@@ -511,6 +513,29 @@ fn text_residual(
     Some((y, jy, inn.q_inv))
 }
 
+/// Sorts `v` ascending by `f32::total_cmp`, in place. Quadratic: only for short slices (the
+/// scan matcher's sample of at most 64 ranges). No panic path: every index is checked.
+fn insertion_sort(v: &mut [f32]) {
+    for i in 1..v.len() {
+        let Some(&x) = v.get(i) else { break };
+        let mut j = i;
+        while j > 0 {
+            let prev = j.saturating_sub(1);
+            let Some(&a) = v.get(prev) else { break };
+            if a.total_cmp(&x).is_le() {
+                break;
+            }
+            if let Some(slot) = v.get_mut(j) {
+                *slot = a;
+            }
+            j = prev;
+        }
+        if let Some(slot) = v.get_mut(j) {
+            *slot = x;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;
@@ -521,6 +546,22 @@ mod tests {
     };
     use crate::tile_arena::{TileArena, TileRef, UNKNOWN_TILE};
     use crate::time::Timestamp;
+
+    proptest::proptest! {
+        /// The matcher's insertion sort orders exactly as the standard sort by `total_cmp`,
+        /// NaN and signed zeros included.
+        #[test]
+        fn insertion_sort_agrees_with_the_standard_sort(
+            v in proptest::collection::vec(proptest::num::f32::ANY, 0..64)
+        ) {
+            let mut ours = v.clone();
+            insertion_sort(&mut ours);
+            let mut theirs = v;
+            theirs.sort_by(f32::total_cmp);
+            let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<std::vec::Vec<_>>();
+            proptest::prop_assert_eq!(bits(&ours), bits(&theirs));
+        }
+    }
     use std::vec;
     use std::vec::Vec;
 

@@ -18,7 +18,7 @@ pub struct Normalized {
 /// slices is used).
 ///
 /// Postcondition: every weight is finite and in [0, 1], they sum to 1 within `n · 2⁻²²`, and
-/// `N_eff` lies in [1, n] within the same tolerance. A NaN or infinite log-weight counts as
+/// `N_eff` lies in [1, n] (exactly: the quotient is clamped to the range). A NaN or infinite log-weight counts as
 /// weight 0; if every log-weight is non-finite the weights are reset to uniform.
 pub fn normalize(log_weights: &mut [f32], weights: &mut [f32]) -> Normalized {
     let n = log_weights.len().min(weights.len());
@@ -78,8 +78,10 @@ pub fn normalize(log_weights: &mut [f32], weights: &mut [f32]) -> Normalized {
         };
         sq += *x * *x;
     }
+    // N_eff lies in [1, n] by definition; rounding in Σ w² can put the f32 quotient a few
+    // ulps outside (n = 27 uniform weights gives 27.000008), so it is clamped to the range.
     Normalized {
-        n_eff: 1.0 / sq,
+        n_eff: (1.0 / sq).max(1.0).min(n as f32),
         non_finite,
         reset: false,
     }
