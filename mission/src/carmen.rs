@@ -634,13 +634,23 @@ fn parse_robotlaser1(f: &Fields<'_>, line: usize) -> Result<LaserRecord, FieldEr
     }
     let ipc_timestamp = f.timestamp(tail + 11, "ipc_timestamp")?;
     let logger_timestamp = f.number(tail + 13, "logger_timestamp")?;
+    // Two finite poses can still be too far apart for their difference to be finite.
+    let laser_offset = robot_pose.between(&laser_pose);
+    if !laser_offset.is_finite() {
+        return Err(f.error(
+            tail,
+            "laser_pose_x",
+            "the laser pose is too far from the robot pose: the offset between them is not finite"
+                .to_owned(),
+        ));
+    }
     Ok(LaserRecord {
         line,
         ranges,
         angle_min: start_angle,
         angle_increment: angular_resolution,
         max_range: Some(maximum_range),
-        laser_offset: robot_pose.between(&laser_pose),
+        laser_offset,
         odometry: robot_pose,
         ipc_timestamp,
         logger_timestamp,

@@ -154,6 +154,11 @@ fn parse_pose_line(tokens: &[&str]) -> Result<(Timestamp, Pose2d), (String, Stri
             "the quaternion has zero length".to_owned(),
         ));
     }
+    // The yaw does not depend on the quaternion's scale; dividing a large one by its largest
+    // component keeps the products below finite (1e200 would give ∞ − ∞ = NaN).
+    let largest = qx.abs().max(qy.abs()).max(qz.abs()).max(qw.abs());
+    let s = if largest > 1.0 { largest } else { 1.0 };
+    let (qx, qy, qz, qw) = (qx / s, qy / s, qz / s, qw / s);
     let yaw = f64::atan2(
         2.0 * (qw * qz + qx * qy),
         qw * qw + qx * qx - qy * qy - qz * qz,
@@ -206,6 +211,23 @@ mod tests {
             "70.180000 0.000000 0.000000 0.000000 0.000000000 0.000000000 0.000000000 1.000000000"
         );
         assert_eq!(lines.len(), 3);
+    }
+
+    #[test]
+    fn a_huge_quaternion_gives_its_yaw_not_nan() {
+        // Found by the `tum` fuzz target: 1e200² overflows to ∞ and the yaw came out NaN.
+        let poses = parse("2.0 1 2 3 0 0 1e200 1e200\n").unwrap();
+        assert!(
+            (poses[0].1.theta - PI / 2.0).abs() < 1e-12,
+            "{:?}",
+            poses[0]
+        );
+        let poses = parse("2.0 1 2 3 0 0 -1e308 1e308\n").unwrap();
+        assert!(
+            (poses[0].1.theta + PI / 2.0).abs() < 1e-12,
+            "{:?}",
+            poses[0]
+        );
     }
 
     #[test]

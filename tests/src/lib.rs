@@ -2,6 +2,9 @@
 
 use std::path::PathBuf;
 
+/// The bodies of the fuzz targets in `fuzz/`, shared with the corpus replay test.
+pub mod fuzz_bodies;
+
 /// A file of the shared real data, `../shared/data/slam/<rel>` from the workspace root. Panics
 /// with a clear message when it is missing: these tests must not silently skip.
 #[must_use]

@@ -1,0 +1,7 @@
+//! Fuzz target `leg_detector`: the body, and what it asserts, is
+//! `contextslam_tests::fuzz_bodies::leg_detector` (shared with the corpus replay test).
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| contextslam_tests::fuzz_bodies::leg_detector(data));
