@@ -797,39 +797,6 @@ fn small_filter_config(input: &FilterInput) -> SlamConfig {
     c
 }
 
-/// Every counter of [`FilterStats`], as `f64`, to check that none goes backwards.
-fn filter_counters(s: &FilterStats) -> [f64; 27] {
-    [
-        s.readings as f64,
-        f64::from(s.updates),
-        s.skipped as f64,
-        f64::from(s.odometry_jumps),
-        f64::from(s.invalid_odometry),
-        s.matcher_evaluations as f64,
-        s.sample_evaluations as f64,
-        s.proposal_sigma_x_sum,
-        s.proposal_sigma_theta_sum,
-        s.match_failures as f64,
-        s.match_failures_overlap as f64,
-        s.match_failures_too_far as f64,
-        s.proposal_failures as f64,
-        s.non_finite_weights as f64,
-        f64::from(s.weight_resets),
-        f64::from(s.resamples),
-        s.beams_hit as f64,
-        s.beams_no_return as f64,
-        s.beams_invalid as f64,
-        s.beam_weights_clamped as f64,
-        s.beams_over_capacity as f64,
-        s.text_observations as f64,
-        s.text_invalid as f64,
-        s.text_too_long as f64,
-        s.text_interner_full as f64,
-        s.text_over_capacity as f64,
-        s.landmarks_updated as f64 + s.landmarks_created as f64 + s.landmarks_full as f64,
-    ]
-}
-
 /// A few `ContextSlam` updates (`core_nostd/src/context_slam.rs`) with arbitrary scans, odometry
 /// and text observations.
 ///
@@ -1075,9 +1042,9 @@ fn check_filter_step(
         // is documented for these inputs.
         Err(e) => panic!("reading {i}: {e:?}"),
     }
-    for (k, (a, b)) in filter_counters(prev)
+    for (k, (a, b)) in crate::filter_counters(prev)
         .iter()
-        .zip(filter_counters(now))
+        .zip(crate::filter_counters(now))
         .enumerate()
     {
         assert!(

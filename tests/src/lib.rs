@@ -26,3 +26,41 @@ pub fn committed_settings() -> contextslam_mission::settings::Settings {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/contextslam.toml");
     contextslam_mission::settings::Settings::load(&path).expect("committed configuration loads")
 }
+
+/// Every counter of the filter's [`FilterStats`](contextslam_core::context_slam::FilterStats), in one list, for the checks that none goes
+/// backwards (the property tests and the `filter_update` fuzz target).
+#[must_use]
+pub fn filter_counters(s: &contextslam_core::context_slam::FilterStats) -> [f64; 30] {
+    [
+        s.readings as f64,
+        f64::from(s.updates),
+        s.skipped as f64,
+        f64::from(s.odometry_jumps),
+        f64::from(s.invalid_odometry),
+        s.matcher_evaluations as f64,
+        s.sample_evaluations as f64,
+        s.proposal_sigma_x_sum,
+        s.proposal_sigma_theta_sum,
+        s.match_failures as f64,
+        s.match_failures_overlap as f64,
+        s.match_failures_too_far as f64,
+        s.proposal_failures as f64,
+        s.non_finite_weights as f64,
+        f64::from(s.weight_resets),
+        f64::from(s.resamples),
+        s.beams_hit as f64,
+        s.beams_no_return as f64,
+        s.beams_invalid as f64,
+        s.beam_weights_clamped as f64,
+        s.beams_over_capacity as f64,
+        s.text_observations as f64,
+        s.text_invalid as f64,
+        s.text_too_long as f64,
+        s.text_interner_full as f64,
+        s.text_over_capacity as f64,
+        s.landmarks_updated as f64,
+        s.landmarks_created as f64,
+        s.landmarks_full as f64,
+        s.landmark_updates_rejected as f64,
+    ]
+}

@@ -27,7 +27,7 @@ use contextslam_core::{
     Timestamp,
 };
 use contextslam_mission::filter_memory::FilterMemory;
-use contextslam_tests::committed_settings;
+use contextslam_tests::{committed_settings, filter_counters};
 use proptest::prelude::*;
 use std::f32::consts::{FRAC_PI_2, PI};
 use std::time::Instant;
@@ -931,42 +931,6 @@ fn reading_input() -> impl Strategy<Value = ReadingInput> {
         })
 }
 
-/// Every counter of [`FilterStats`], in one list, for the monotonicity check.
-fn counters(s: &FilterStats) -> [f64; 30] {
-    [
-        s.readings as f64,
-        f64::from(s.updates),
-        s.skipped as f64,
-        f64::from(s.odometry_jumps),
-        f64::from(s.invalid_odometry),
-        s.matcher_evaluations as f64,
-        s.sample_evaluations as f64,
-        s.proposal_sigma_x_sum,
-        s.proposal_sigma_theta_sum,
-        s.match_failures as f64,
-        s.match_failures_overlap as f64,
-        s.match_failures_too_far as f64,
-        s.proposal_failures as f64,
-        s.non_finite_weights as f64,
-        f64::from(s.weight_resets),
-        f64::from(s.resamples),
-        s.beams_hit as f64,
-        s.beams_no_return as f64,
-        s.beams_invalid as f64,
-        s.beam_weights_clamped as f64,
-        s.beams_over_capacity as f64,
-        s.text_observations as f64,
-        s.text_invalid as f64,
-        s.text_too_long as f64,
-        s.text_interner_full as f64,
-        s.text_over_capacity as f64,
-        s.landmarks_updated as f64,
-        s.landmarks_created as f64,
-        s.landmarks_full as f64,
-        s.landmark_updates_rejected as f64,
-    ]
-}
-
 fn fuzz_config() -> SlamConfig {
     shrunk(Shrink {
         particles: 4,
@@ -1131,7 +1095,7 @@ fn check_any_input(inputs: &[ReadingInput]) -> Result<(), TestCaseError> {
         if !stopped || matches!(result, Err(SlamError::Map(_))) {
             prop_assert_eq!(now.readings, prev.readings + 1);
         }
-        let (a, b) = (counters(&prev), counters(&now));
+        let (a, b) = (filter_counters(&prev), filter_counters(&now));
         for (k, (x, y)) in a.iter().zip(&b).enumerate() {
             prop_assert!(y.is_finite(), "reading {i}: counter {k} is {y}");
             prop_assert!(y >= x, "reading {i}: counter {k} went from {x} to {y}");
