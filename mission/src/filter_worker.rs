@@ -18,7 +18,7 @@
 use crate::filter_memory::FilterMemory;
 use crate::log_replay::describe;
 use crate::map_output::OccupancyImage;
-use crate::pose2d::{Pose2d, normalize_angle};
+use crate::pose2d::Pose2d;
 use contextslam_core::config::SlamConfig;
 use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::context_map::TextObservation;
@@ -36,8 +36,7 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 
-/// Largest scan the worker takes.
-pub const MAX_BEAMS: usize = 1081;
+pub use crate::log_replay::MAX_BEAMS;
 /// A leg cluster of at least this probability is a person for the costmap.
 pub const PERSON_PROBABILITY: f32 = 0.5;
 /// Margin added around the seen area when the planning window is cut (m).
@@ -337,14 +336,6 @@ struct WorkerState<'a> {
     saturated: i8,
 }
 
-fn to_d(p: &Pose2) -> Pose2d {
-    Pose2d::new(f64::from(p.x), f64::from(p.y), f64::from(p.theta))
-}
-
-fn to_f(p: &Pose2d) -> Pose2 {
-    Pose2::new(p.x as f32, p.y as f32, normalize_angle(p.theta) as f32)
-}
-
 impl WorkerState<'_> {
     fn process(&mut self, job: &ScanJob) -> Result<Snapshot, WorkerError> {
         let time_s = job.stamp as f64 * 1e-6;
@@ -358,7 +349,9 @@ impl WorkerState<'_> {
         .map_err(|e| fail(format!("bad scan: {e:?}")))?;
         // Pose of this scan predicted from the best particle's last update by odometry.
         let best = self.filter.best_particle();
-        let delta = to_f(&Pose2d::between(&to_d(&self.anchor), &to_d(&job.odometry)));
+        let delta = Pose2d::from(&self.anchor)
+            .between(&Pose2d::from(&job.odometry))
+            .to_core();
         let predicted = self
             .filter
             .particle(best)

@@ -25,8 +25,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 use thiserror::Error;
 
-/// Most beams of a simulated scan.
-const MAX_BEAMS: usize = 1081;
+use crate::log_replay::MAX_BEAMS;
 
 /// The worlds the forest learns from and is validated in: the §5.1 worlds with 45 people and the
 /// two stores with shoppers.

@@ -19,7 +19,8 @@ use contextslam_core::{
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Largest scan the replay accepts (a Hokuyo UTM-30LX has 1081 beams).
+/// Largest scan any command of the mission accepts (a Hokuyo UTM-30LX has 1081 beams): the log
+/// replay, the simulator runs, the filter's thread and the leg trainer share it.
 pub const MAX_BEAMS: usize = 1081;
 
 /// Choices of one replay (all have defaults from the configuration file).

@@ -1,5 +1,6 @@
 //! Planar rigid-body poses (SE(2)).
 
+use contextslam_core::Pose2;
 use std::f64::consts::{PI, TAU};
 
 /// A pose in the plane: position `x`, `y` (metres) and heading `theta` (radians,
@@ -69,6 +70,24 @@ impl Pose2d {
     #[must_use]
     pub fn is_finite(&self) -> bool {
         self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()
+    }
+
+    /// The core's `f32` pose, the heading normalised in `f64` first (so a large heading keeps
+    /// its precision instead of being wrapped after the cast).
+    #[must_use]
+    pub fn to_core(&self) -> Pose2 {
+        Pose2::new(
+            self.x as f32,
+            self.y as f32,
+            normalize_angle(self.theta) as f32,
+        )
+    }
+}
+
+impl From<&Pose2> for Pose2d {
+    /// The core's pose in `f64` (exact).
+    fn from(p: &Pose2) -> Self {
+        Pose2d::new(f64::from(p.x), f64::from(p.y), f64::from(p.theta))
     }
 }
 

@@ -44,8 +44,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Largest scan accepted (the sim's lidar has 360 beams by default).
-const MAX_BEAMS: usize = 1081;
+use crate::log_replay::MAX_BEAMS;
 
 /// Top speed of the follower (m/s): the paper's 0.4 m/s.
 pub const MAX_SPEED_MPS: f32 = 0.4;
@@ -274,14 +273,6 @@ fn positive(flag: &'static str, v: f64) -> Result<(), SimRunError> {
             reason: "must be a finite number > 0",
         })
     }
-}
-
-fn to_d(p: &Pose2) -> Pose2d {
-    Pose2d::new(f64::from(p.x), f64::from(p.y), f64::from(p.theta))
-}
-
-fn to_f(p: &Pose2d) -> Pose2 {
-    Pose2::new(p.x as f32, p.y as f32, p.theta as f32)
 }
 
 /// Odometry history: the pose at any stamp, interpolated between samples.
@@ -540,7 +531,7 @@ pub fn run_sim_with(
     let mut metas: Vec<ReadingMeta> = Vec::new();
     let mut truth: Vec<(Timestamp, Pose2d)> = Vec::new();
     let mut odo_at_reading: Vec<Pose2d> = Vec::new();
-    let mut anchor = to_d(&start);
+    let mut anchor = Pose2d::from(&start);
     let mut last_odom = anchor;
     let mut text_sightings = 0usize;
     let leg_forest = leg_model::forest().map_err(|e| SimRunError::Filter {
@@ -600,7 +591,7 @@ pub fn run_sim_with(
             bar.set_position((now / 1_000_000) as u64);
         }
         if let Some(o) = sim.poll_odometry().map_err(|e| device("base", now, e))? {
-            let p = to_d(&o.pose);
+            let p = Pose2d::from(&o.pose);
             let t = o.stamp.micros();
             let (tv, rv) = match last_odom_sample {
                 Some((lt, lp)) if t > lt => {
@@ -628,7 +619,7 @@ pub fn run_sim_with(
                     text: s.text.as_str().to_string(),
                     measurement: s.measurement,
                     stamp: t,
-                    odometry: to_f(&odometry),
+                    odometry: odometry.to_core(),
                 });
             }
         }
@@ -657,7 +648,7 @@ pub fn run_sim_with(
             // this scan by the odometry since its last update.
             let best = filter.best_particle();
             if let (Some(grid), Some(particle)) = (filter.grid(best), filter.particle(best)) {
-                let delta = to_f(&Pose2d::between(&anchor, &odo));
+                let delta = anchor.between(&odo).to_core();
                 let pose = particle.pose.compose(&delta);
                 static_clusters += u64::from(suppress_static(
                     &leg_set,
@@ -692,7 +683,7 @@ pub fn run_sim_with(
                 odometry: p.odometry,
             })
             .collect();
-        let outcome = filter.process(&scan, to_f(&odo), &texts);
+        let outcome = filter.process(&scan, odo.to_core(), &texts);
         drop(texts);
         match outcome {
             Ok(Outcome::Initialized) => anchor = odo,
@@ -720,7 +711,7 @@ pub fn run_sim_with(
             since_update: Pose2d::between(&anchor, &odo),
         });
         // The scan's stamp is the current time (no stamp faults are configured).
-        truth.push((Timestamp(t), to_d(&sim.truth())));
+        truth.push((Timestamp(t), Pose2d::from(&sim.truth())));
         odo_at_reading.push(odo);
     }
     let _ = sim.send_velocity(VelocityCommand::STOP);
@@ -731,7 +722,7 @@ pub fn run_sim_with(
     let mut at_update: Vec<Option<Pose2d>> = vec![None; filter.stats().updates as usize + 1];
     filter.walk_trajectory(best, |u, p| {
         if let Some(slot) = at_update.get_mut(u as usize) {
-            *slot = Some(to_d(&p));
+            *slot = Some(Pose2d::from(&p));
         }
     });
     let estimate: Vec<(Timestamp, Pose2d)> = metas
@@ -741,7 +732,7 @@ pub fn run_sim_with(
                 .get(m.update as usize)
                 .copied()
                 .flatten()
-                .unwrap_or(to_d(&start));
+                .unwrap_or(Pose2d::from(&start));
             (m.stamp, base.compose(&m.since_update))
         })
         .collect();
