@@ -194,11 +194,14 @@ impl Cluster {
     }
 }
 
-/// The clusters of one scan, in scan order, at most [`MAX_CLUSTERS`].
+/// The clusters of one scan, at most [`MAX_CLUSTERS`], in the order of their lowest-numbered
+/// beam (the order in which a walk from beam 0 meets them). In a full-circle scan the cluster
+/// joined through the seam holds beam 0, so it comes first, although its `first` (its beam
+/// before the seam) is the highest of all.
 ///
-/// Candidate clusters beyond the capacity are not stored but counted in `overflow_clusters`
-/// and `overflow_beams`; [`beam_weights`] finds them again and gives their beams
-/// [`UNCLASSIFIED_WEIGHT`].
+/// Candidate clusters beyond the capacity, the last ones in that order, are not stored but
+/// counted in `overflow_clusters` and `overflow_beams`; [`beam_weights`] finds them again and
+/// gives their beams [`UNCLASSIFIED_WEIGHT`].
 ///
 /// Invariant: `count ≤ MAX_CLUSTERS`; the stored clusters are [`Cluster::is_valid`], have
 /// `min_points ≤ len ≤ max_points` of the (valid) parameters they were built with, start within
@@ -345,9 +348,11 @@ struct Candidate<'a> {
     centroid: [f32; 2],
 }
 
-/// Calls `f` for every candidate cluster of the scan, in scan order (starting, in a
-/// full-circle scan, at the first run that does not continue from the previous beam).
-/// Invalid parameters give no candidates. Two passes over the scan at most.
+/// Calls `f` for every candidate cluster of the scan, in the order of its lowest-numbered beam
+/// (the order of [`ClusterSet`]): the walk starts at beam 0, except in a full-circle scan whose
+/// last beam is linked to beam 0, where it starts at the first beam of the run through the seam
+/// (the run that holds beam 0), so that no run is split. Invalid parameters give no
+/// candidates. Two passes over the scan at most.
 fn walk_candidates<const N: usize, F: FnMut(&Candidate<'_>)>(
     scan: &LaserScan<N>,
     params: &ClusterParams,
@@ -661,9 +666,10 @@ fn cluster_features(
 /// `max_range_m` of the sensor (`max_points` clamped to [`MAX_CLUSTER_POINTS`]); no-return and
 /// invalid beams end a run. In a full-circle scan (`|len · angle_increment| ≥ 2π −
 /// |angle_increment|/2`) the run ending at the last beam and the run starting at beam 0 join
-/// when their endpoints are within the gap. Clusters beyond [`MAX_CLUSTERS`] are counted in
-/// `overflow_*`. Invalid parameters give an empty set; a scan longer than 65536 beams does not
-/// wrap, and its beams past index 65535 are never clustered.
+/// when their endpoints are within the gap. The first [`MAX_CLUSTERS`] clusters in the order of
+/// their lowest-numbered beam (see [`ClusterSet`]: a cluster through the seam comes first) are
+/// stored, the rest counted in `overflow_*`. Invalid parameters give an empty set; a scan
+/// longer than 65536 beams does not wrap, and its beams past index 65535 are never clustered.
 pub fn cluster_scan<const N: usize>(
     scan: &LaserScan<N>,
     params: &ClusterParams,
@@ -1441,6 +1447,54 @@ mod tests {
         assert_eq!(stats.unclassified_beams, 3 * (26 + 54));
         assert_eq!(w[40], UNCLASSIFIED_WEIGHT);
         assert_eq!(w[0], 1.0);
+    }
+
+    #[test]
+    fn the_seam_cluster_comes_first_when_the_set_overflows() {
+        // A full circle of 264 beams at 2 m (neighbours 4.8 cm apart), every beam i ≡ 2 (mod 4)
+        // a no-return: 66 three-beam objects, one of them {263, 0, 1} through the seam. In the
+        // documented order (lowest-numbered beam) the seam object is first and the two
+        // objects with the highest beams, {255..257} and {259..261}, are the ones left over.
+        // Ordering by `first` instead would overflow the seam object and keep {259..261}.
+        const N: usize = 264;
+        let g = ScanGeometry {
+            angle_min: 0.0,
+            angle_increment: 2.0 * PI / N as f32,
+            ..half_circle()
+        };
+        let r: Vec<BeamReading> = (0..N)
+            .map(|i| {
+                if i % 4 == 2 {
+                    BeamReading::NoReturn
+                } else {
+                    BeamReading::Range(2.0)
+                }
+            })
+            .collect();
+        let s = scan::<N>(g, &r);
+        let set = clusters_of(&s);
+        assert_eq!(set.len(), MAX_CLUSTERS);
+        assert_eq!((set.overflow_clusters, set.overflow_beams), (2, 6));
+        let firsts: Vec<u16> = set.as_slice().iter().map(|c| c.first).collect();
+        assert_eq!(firsts[0], 263);
+        assert!(set.as_slice().iter().all(|c| c.len == 3));
+        // After the seam object, the others in beam order: 3, 7, …, 251.
+        let rest: Vec<u16> = (0..63).map(|j| 3 + 4 * j).collect();
+        assert_eq!(&firsts[1..], &rest[..]);
+        // Sure legs: a stored object's beams weigh 0.25, 0, 0.25; the overflowed ones 0.5.
+        let mut w = [f32::NAN; N];
+        let stats = beam_weights(&s, &set, &[1.0; MAX_CLUSTERS], &mut w);
+        assert_eq!(stats.clustered_beams, 3 * 66);
+        assert_eq!(stats.unclassified_beams, 6);
+        for (i, &wi) in w.iter().enumerate() {
+            let expect = match i % 4 {
+                2 => 1.0,
+                _ if (255..=261).contains(&i) => UNCLASSIFIED_WEIGHT,
+                3 | 1 => 0.25,
+                _ => 0.0,
+            };
+            assert_eq!(wi, expect, "beam {i}");
+        }
     }
 
     #[test]

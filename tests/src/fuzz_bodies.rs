@@ -1117,7 +1117,9 @@ struct RefCluster {
 /// The candidate clusters as `cluster_scan`'s doc defines them: maximal runs of consecutive
 /// hits whose consecutive endpoints are at most `max_gap_m` apart (joined through the seam of
 /// a full-circle scan), with `min_points ..= max_points` (clamped) beams and the centroid within
-/// `max_range_m`. Any order; distances and centroids with the core's `f32` operations, so
+/// `max_range_m`. In the documented order of `ClusterSet`: by lowest-numbered beam, so a run
+/// through the seam (it holds beam 0) comes first. The order decides which candidates are
+/// stored and which overflow. Distances and centroids with the core's `f32` operations, so
 /// membership agrees bit for bit.
 fn reference_clusters<const N: usize>(
     scan: &LaserScan<N>,
@@ -1160,6 +1162,9 @@ fn reference_clusters<const N: usize>(
             k += len;
         }
     }
+    // The walk above yields runs by `first` from a run boundary; the documented order is by
+    // lowest-numbered beam, which differs only for the run through the seam (lowest beam 0).
+    runs.sort_by_key(|&(first, len)| if first + len > n { 0 } else { first });
     let max_points = usize::from(params.max_points).min(MAX_CLUSTER_POINTS);
     let origin = scan.origin();
     runs.into_iter()
@@ -1228,8 +1233,8 @@ pub fn leg_detector(data: &[u8]) {
     assert!(set.is_valid(), "an invalid cluster set: {set:?}");
     let n = scan.len();
 
-    // The clusters are the documented candidates: the first MAX_CLUSTERS stored, the rest
-    // counted.
+    // The clusters are the documented candidates, in the documented order: the first
+    // MAX_CLUSTERS stored, the rest counted.
     let candidates = if params.is_valid() {
         reference_clusters(&scan, &params)
     } else {
@@ -1243,11 +1248,11 @@ pub fn leg_detector(data: &[u8]) {
     );
     assert!(stored.len() == candidates.len().min(MAX_CLUSTERS));
     let mut stored_beams = 0usize;
-    for c in stored {
-        let r = candidates
-            .iter()
-            .find(|r| r.first == usize::from(c.first) && r.len == usize::from(c.len))
-            .unwrap_or_else(|| panic!("cluster {c:?} is no candidate: {candidates:?}"));
+    for (ci, (c, r)) in stored.iter().zip(&candidates).enumerate() {
+        assert!(
+            r.first == usize::from(c.first) && r.len == usize::from(c.len),
+            "cluster {ci} {c:?} is not candidate {ci} {r:?} of the doc"
+        );
         let finite = |v: f32| if v.is_finite() { v } else { 0.0 };
         assert_eq!(c.centroid, r.centroid.map(finite), "centroid of {c:?}");
         assert!(c.features.iter().all(|f| f.is_finite()));
