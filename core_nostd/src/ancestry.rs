@@ -221,6 +221,8 @@ impl<'a> Ancestry<'a> {
 mod tests {
     extern crate std;
     use super::*;
+    use proptest::prelude::*;
+    use std::collections::BTreeSet;
     use std::vec;
     use std::vec::Vec;
 
@@ -258,5 +260,200 @@ mod tests {
             Err(AncestryError::Full { capacity: 2 })
         );
         assert!(a.is_valid());
+    }
+
+    /// One step of a filter's use of the store. Indices pick a holder (a particle) modulo the
+    /// number of holders; `Stale` names a slot that the model says holds no live node.
+    #[derive(Clone, Copy, Debug)]
+    enum Op {
+        /// A new lineage (initialisation, or a particle whose past is not kept).
+        Root(Pose2),
+        /// The holder's particle moves on: its leaf becomes the parent of a new node.
+        Extend(usize, Pose2),
+        /// Resampling copies the holder's particle.
+        Retain(usize),
+        /// Resampling drops the holder's particle.
+        Release(usize),
+        /// A handle to a slot that holds no live node, used for each entry point.
+        Stale(u32),
+    }
+
+    /// Any bits at all: the store keeps poses, it does not interpret them.
+    fn raw_pose() -> impl Strategy<Value = Pose2> {
+        let f = prop_oneof![
+            3 => -100.0f32..100.0,
+            1 => proptest::num::f32::ANY,
+        ];
+        (f.clone(), f.clone(), f).prop_map(|(x, y, theta)| Pose2 { x, y, theta })
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        prop_oneof![
+            1 => raw_pose().prop_map(Op::Root),
+            4 => (any::<usize>(), raw_pose()).prop_map(|(i, p)| Op::Extend(i, p)),
+            2 => any::<usize>().prop_map(Op::Retain),
+            2 => any::<usize>().prop_map(Op::Release),
+            1 => (0u32..40).prop_map(Op::Stale),
+        ]
+    }
+
+    /// What a particle holds in the model: its leaf and the whole lineage, newest first, as
+    /// (node, update, pose bits).
+    #[derive(Clone, Debug)]
+    struct Holder {
+        leaf: NodeId,
+        path: Vec<(NodeId, u32, [u32; 3])>,
+    }
+
+    fn bits(p: Pose2) -> [u32; 3] {
+        [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()]
+    }
+
+    /// The nodes reachable from the holders: exactly the ones that must be live.
+    fn reachable(holders: &[Holder]) -> BTreeSet<u32> {
+        holders
+            .iter()
+            .flat_map(|h| h.path.iter().map(|&(n, _, _)| n.0))
+            .collect()
+    }
+
+    /// A lineage as a walk reports it: (update, pose bits), newest first.
+    type Walk = Vec<(u32, [u32; 3])>;
+
+    /// Everything observable about the store, to show an operation changed nothing.
+    fn snapshot(a: &Ancestry<'_>, holders: &[Holder]) -> (usize, usize, Vec<Walk>) {
+        let walks = holders
+            .iter()
+            .map(|h| {
+                let mut w = Vec::new();
+                a.walk(h.leaf, |u, p| w.push((u, bits(p))));
+                w
+            })
+            .collect();
+        (a.live(), a.peak_live(), walks)
+    }
+
+    proptest! {
+        /// Model-based: any sequence of pushes, retains and releases (including pushes into a
+        /// full store and calls with stale handles) keeps the Invariant (`is_valid`), keeps
+        /// exactly the nodes some particle can reach live (`live ≤ capacity`, `peak_live`
+        /// tracking the maximum), walks every lineage through exactly its pushed poses newest
+        /// first, and releasing every holder frees every node.
+        #[test]
+        fn any_use_keeps_the_tree_exact(
+            capacity in 1usize..24,
+            ops in proptest::collection::vec(op(), 1..120),
+        ) {
+            let mut nodes = vec![AncestryNode::default(); capacity];
+            let mut free = vec![0u32; capacity];
+            let mut a = Ancestry::new(&mut nodes, &mut free).unwrap();
+            let mut holders: Vec<Holder> = Vec::new();
+            let mut peak = 0usize;
+            for (step, &op) in ops.iter().enumerate() {
+                let update = u32::try_from(step).unwrap();
+                match op {
+                    Op::Root(pose) => {
+                        let before = snapshot(&a, &holders);
+                        match a.push(None, pose, update) {
+                            Ok(id) => holders.push(Holder {
+                                leaf: id,
+                                path: vec![(id, update, bits(pose))],
+                            }),
+                            Err(e) => {
+                                prop_assert_eq!(e, AncestryError::Full { capacity });
+                                prop_assert_eq!(a.live(), capacity);
+                                prop_assert_eq!(snapshot(&a, &holders), before);
+                            }
+                        }
+                    }
+                    Op::Extend(i, pose) => {
+                        if holders.is_empty() {
+                            continue;
+                        }
+                        let i = i % holders.len();
+                        let before = snapshot(&a, &holders);
+                        match a.push(Some(holders[i].leaf), pose, update) {
+                            Ok(id) => {
+                                let h = &mut holders[i];
+                                h.path.insert(0, (id, update, bits(pose)));
+                                h.leaf = id;
+                            }
+                            Err(e) => {
+                                prop_assert_eq!(e, AncestryError::Full { capacity });
+                                prop_assert_eq!(a.live(), capacity);
+                                prop_assert_eq!(snapshot(&a, &holders), before);
+                            }
+                        }
+                    }
+                    Op::Retain(i) => {
+                        if holders.is_empty() {
+                            continue;
+                        }
+                        let h = holders[i % holders.len()].clone();
+                        a.retain(h.leaf).unwrap();
+                        holders.push(h);
+                    }
+                    Op::Release(i) => {
+                        if holders.is_empty() {
+                            continue;
+                        }
+                        let h = holders.swap_remove(i % holders.len());
+                        a.release(h.leaf).unwrap();
+                    }
+                    Op::Stale(slot) => {
+                        if reachable(&holders).contains(&slot) {
+                            continue;
+                        }
+                        let before = snapshot(&a, &holders);
+                        let id = NodeId(slot);
+                        prop_assert_eq!(a.retain(id), Err(AncestryError::Dangling));
+                        prop_assert_eq!(a.release(id), Err(AncestryError::Dangling));
+                        prop_assert_eq!(
+                            a.push(Some(id), Pose2::IDENTITY, update),
+                            Err(AncestryError::Dangling)
+                        );
+                        prop_assert_eq!(a.walk(id, |_, _| {}), 0);
+                        prop_assert_eq!(snapshot(&a, &holders), before);
+                    }
+                }
+                prop_assert!(a.is_valid(), "after {:?}", op);
+                let live = reachable(&holders).len();
+                prop_assert_eq!(a.live(), live, "after {:?}", op);
+                prop_assert!(a.live() <= a.capacity());
+                peak = peak.max(live);
+                prop_assert_eq!(a.peak_live(), peak);
+                for h in &holders {
+                    let mut seen = Vec::new();
+                    let n = a.walk(h.leaf, |u, p| seen.push((u, bits(p))));
+                    let want: Walk = h.path.iter().map(|&(_, u, p)| (u, p)).collect();
+                    prop_assert_eq!(n, want.len());
+                    prop_assert_eq!(seen, want);
+                }
+            }
+            for h in holders.drain(..) {
+                a.release(h.leaf).unwrap();
+            }
+            prop_assert_eq!(a.live(), 0);
+            prop_assert!(a.is_valid());
+        }
+
+        /// Storage is accepted exactly when the two slices have one length (the `u32::MAX`
+        /// bound is beyond what a test can allocate), and a new store is empty and valid.
+        #[test]
+        fn storage_is_accepted_iff_lengths_match(n in 0usize..40, m in 0usize..40) {
+            let mut nodes = vec![AncestryNode::default(); n];
+            let mut free = vec![0u32; m];
+            match Ancestry::new(&mut nodes, &mut free) {
+                Ok(a) => {
+                    prop_assert_eq!(n, m);
+                    prop_assert!(a.is_valid());
+                    prop_assert_eq!((a.live(), a.capacity()), (0, n));
+                }
+                Err(e) => {
+                    prop_assert_ne!(n, m);
+                    prop_assert_eq!(e, AncestryError::BadStorage);
+                }
+            }
+        }
     }
 }

@@ -315,7 +315,11 @@ pub fn integrate_text(
 mod tests {
     extern crate std;
     use super::*;
+    use crate::context_ekf::{SIGMA_BEARING_BOUNDS, SIGMA_RANGE_BOUNDS};
+    use proptest::prelude::*;
+    use std::string::String;
     use std::vec;
+    use std::vec::Vec;
 
     fn z(range: f32, bearing: f32) -> RangeBearing {
         RangeBearing {
@@ -387,5 +391,285 @@ mod tests {
             TextOutcome::LandmarksFull
         );
         assert!(lms[..n].iter().all(Landmark::is_valid));
+    }
+
+    /// Strings over a small alphabet (so they repeat) with one- to four-byte characters, from
+    /// empty to past [`TEXT_MAX_BYTES`] bytes, so every outcome of `intern` is drawn.
+    fn text() -> impl Strategy<Value = String> {
+        prop_oneof![
+            4 => "[ab]{0,3}",
+            2 => "[aé€𝄞]{0,14}",
+            1 => "[x]{45,52}",
+            1 => "[é]{22,26}",
+        ]
+    }
+
+    proptest! {
+        /// Model-based: `intern` returns the same id for the same string every time, ids in
+        /// order of first appearance, `find(s)` and `get(id)` invert each other, the errors
+        /// come exactly when documented (empty, too long in bytes, full) and change nothing,
+        /// and the Invariant (`is_valid`) holds throughout.
+        #[test]
+        fn interning_is_idempotent_and_invertible(
+            capacity in 0usize..8,
+            texts in proptest::collection::vec(text(), 1..60),
+        ) {
+            let mut store = vec![InternedText::default(); capacity];
+            let mut t = TextInterner::new(&mut store);
+            let mut model: Vec<String> = Vec::new();
+            for s in &texts {
+                let got = t.intern(s);
+                if s.is_empty() {
+                    prop_assert_eq!(got, Err(TextError::Empty));
+                } else if s.len() > TEXT_MAX_BYTES {
+                    prop_assert_eq!(got, Err(TextError::TooLong { len: s.len() }));
+                } else if let Some(i) = model.iter().position(|m| m == s) {
+                    prop_assert_eq!(got, Ok(TextId(u16::try_from(i).unwrap())));
+                } else if model.len() == capacity {
+                    prop_assert_eq!(got, Err(TextError::InternerFull { capacity }));
+                } else {
+                    prop_assert_eq!(got, Ok(TextId(u16::try_from(model.len()).unwrap())));
+                    model.push(s.clone());
+                }
+                prop_assert!(t.is_valid());
+                prop_assert_eq!(t.len(), model.len());
+                prop_assert_eq!(t.is_empty(), model.is_empty());
+                for (i, m) in model.iter().enumerate() {
+                    let id = TextId(u16::try_from(i).unwrap());
+                    prop_assert_eq!(t.find(m), Some(id));
+                    prop_assert_eq!(t.get(id), Some(m.as_str()));
+                    // Idempotent: interning a known string again changes nothing.
+                    prop_assert_eq!(t.intern(m), Ok(id));
+                }
+                prop_assert_eq!(t.len(), model.len());
+                if !model.contains(s) {
+                    prop_assert_eq!(t.find(s), None);
+                }
+                prop_assert_eq!(t.get(TextId(u16::try_from(model.len()).unwrap())), None);
+            }
+        }
+    }
+
+    /// Floats of every kind: the usual, the huge, the tiny, zero and the non-finite.
+    fn any_f32(usual: core::ops::Range<f32>) -> impl Strategy<Value = f32> {
+        prop_oneof![
+            8 => usual,
+            1 => (-38.0f32..38.0, any::<bool>()).prop_map(|(e, neg)| {
+                let m = libm::powf(10.0, e);
+                if neg { -m } else { m }
+            }),
+            1 => prop_oneof![
+                Just(f32::NAN),
+                Just(f32::INFINITY),
+                Just(f32::NEG_INFINITY),
+                Just(0.0f32),
+                Just(f32::MAX),
+                Just(1e-45f32),
+            ],
+        ]
+    }
+
+    /// One observation as `integrate_text` gets it: string, capture pose (raw bits, so NaN
+    /// and non-wrapped headings too), measurement.
+    #[derive(Clone, Copy, Debug)]
+    struct Obs {
+        text: TextId,
+        pose: Pose2,
+        z: RangeBearing,
+    }
+
+    /// Two signs per string, 3 m apart: strings repeat, so association has to choose.
+    const SIGNS: [[f32; 2]; 2] = [[2.0, 1.0], [-1.0, -1.5]];
+
+    /// Observations of the signs from poses around the origin, with a little noise, so that
+    /// landmarks are re-observed and associated; one in four has arbitrary values (NaN, ±∞,
+    /// huge, tiny, out of range) in place of the geometric ones.
+    fn obs() -> impl Strategy<Value = Obs> {
+        let geometric = (
+            0u16..3,
+            0usize..2,
+            (-1.0f32..1.0, -1.0f32..1.0, -3.2f32..3.2),
+            (-0.05f32..0.05, -0.03f32..0.03),
+            (0.01f32..0.3, 0.005f32..0.1),
+        )
+            .prop_map(|(t, k, (x, y, theta), (dr, db), (sr, sb))| {
+                let [sx, sy] = SIGNS[k];
+                let (dx, dy) = (sx - x, sy - y);
+                Obs {
+                    text: TextId(t),
+                    pose: Pose2::new(x, y, theta),
+                    z: RangeBearing {
+                        range: libm::hypotf(dx, dy) + dr,
+                        bearing: libm::atan2f(dy, dx) - theta + db,
+                        sigma_range: sr,
+                        sigma_bearing: sb,
+                    },
+                }
+            });
+        let arbitrary = (
+            0u16..3,
+            (any_f32(-3.0..3.0), any_f32(-3.0..3.0), any_f32(-4.0..4.0)),
+            (
+                any_f32(0.05..8.0),
+                any_f32(-3.2..3.2),
+                any_f32(0.01..0.5),
+                any_f32(0.005..0.2),
+            ),
+        )
+            .prop_map(|(t, (x, y, theta), (range, bearing, sr, sb))| Obs {
+                text: TextId(t),
+                pose: Pose2 { x, y, theta },
+                z: RangeBearing {
+                    range,
+                    bearing,
+                    sigma_range: sr,
+                    sigma_bearing: sb,
+                },
+            });
+        prop_oneof![3 => geometric, 1 => arbitrary]
+    }
+
+    /// Eq. (11) checked from its definition: `Existing` names a landmark of the same string,
+    /// under the gate, whose squared Mahalanobis distance no other landmark of that string
+    /// beats; `New` means no landmark of the string is under the gate.
+    fn check_association(
+        lms: &[Landmark],
+        o: &Obs,
+        gate: f32,
+        assoc: &Association,
+    ) -> Result<(), TestCaseError> {
+        let same: Vec<(usize, f32)> = lms
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.text == o.text)
+            .filter_map(|(i, l)| {
+                l.ekf
+                    .innovation(&o.pose, &o.z)
+                    .map(|inn| (i, inn.mahalanobis2))
+            })
+            .collect();
+        match assoc {
+            Association::Existing { index, innovation } => {
+                prop_assert_eq!(lms[*index].text, o.text);
+                prop_assert!(innovation.mahalanobis2 < gate);
+                for &(i, m2) in &same {
+                    prop_assert!(
+                        innovation.mahalanobis2 <= m2,
+                        "landmark {} is closer ({} < {})",
+                        i,
+                        m2,
+                        innovation.mahalanobis2
+                    );
+                }
+            }
+            Association::New => {
+                for &(i, m2) in &same {
+                    // A NaN gate admits nothing, so "under the gate" is `<`, not `≥` negated.
+                    let under = m2 < gate;
+                    prop_assert!(
+                        !under,
+                        "landmark {} is under the gate ({} < {})",
+                        i,
+                        m2,
+                        gate
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    proptest! {
+        /// Any observations (any poses, measurements, gates and floors, NaN and ±∞ included),
+        /// integrated into a set of any capacity, keep every live landmark valid (covariance
+        /// symmetric positive-definite, at least one observation), never exceed the capacity,
+        /// associate by Eq. (11), and do what the outcome says: `Created` appends one landmark
+        /// of the string with one observation, `Updated` changes only the associated landmark
+        /// and counts the observation, `LandmarksFull` and `Rejected` change nothing.
+        #[test]
+        fn integrating_text_keeps_every_landmark_valid(
+            capacity in 0usize..8,
+            gate in prop_oneof![6 => 0.5f32..20.0, 1 => any_f32(0.0..1e3)],
+            floor in prop_oneof![6 => 0.001f32..0.1, 1 => any_f32(0.0..1.0)],
+            seq in proptest::collection::vec(obs(), 1..40),
+        ) {
+            let mut lms = vec![Landmark::default(); capacity];
+            let mut count = 0usize;
+            for o in &seq {
+                let before = lms.clone();
+                let n0 = count;
+                let assoc = associate(&lms[..count], o.text, &o.pose, &o.z, gate);
+                check_association(&lms[..count], o, gate, &assoc)?;
+                let out = integrate_text(&mut lms, &mut count, o.text, &o.pose, &o.z, gate, floor);
+                prop_assert!(count <= capacity);
+                prop_assert!(lms[..count].iter().all(Landmark::is_valid), "{:?}", lms);
+                match out {
+                    TextOutcome::Created => {
+                        prop_assert!(matches!(assoc, Association::New));
+                        prop_assert_eq!(count, n0 + 1);
+                        prop_assert_eq!(&lms[..n0], &before[..n0]);
+                        prop_assert_eq!(lms[n0].text, o.text);
+                        prop_assert_eq!(lms[n0].observations, 1);
+                    }
+                    TextOutcome::Updated => {
+                        let Association::Existing { index, .. } = assoc else {
+                            return Err(TestCaseError::fail("updated without an association"));
+                        };
+                        prop_assert_eq!(count, n0);
+                        for i in 0..count {
+                            if i == index {
+                                prop_assert_eq!(lms[i].text, before[i].text);
+                                prop_assert_eq!(lms[i].observations, before[i].observations + 1);
+                            } else {
+                                prop_assert_eq!(lms[i], before[i]);
+                            }
+                        }
+                    }
+                    TextOutcome::LandmarksFull => {
+                        prop_assert!(matches!(assoc, Association::New));
+                        prop_assert_eq!(count, capacity);
+                        prop_assert_eq!(&lms, &before);
+                    }
+                    TextOutcome::Rejected => {
+                        prop_assert_eq!(count, n0);
+                        prop_assert_eq!(&lms, &before);
+                    }
+                }
+            }
+            // A valid observation from a valid pose into a set with room is never rejected for
+            // want of a landmark: it either updates one or creates one.
+            let o = Obs { text: TextId(0), pose: Pose2::new(0.5, -0.5, 0.3), z: z(2.0, 0.4) };
+            let mut roomy = vec![Landmark::default(); count + 1];
+            roomy[..count].copy_from_slice(&lms[..count]);
+            let mut n = count;
+            let out = integrate_text(&mut roomy, &mut n, o.text, &o.pose, &o.z, 9.21, 0.01);
+            prop_assert!(matches!(out, TextOutcome::Created | TextOutcome::Updated), "{:?}", out);
+        }
+
+        /// The likelihood of a new landmark is the Gaussian density under the measurement noise
+        /// `R` at squared Mahalanobis distance `gate` (computed here in `f64`): finite for every
+        /// valid measurement, and lower for a wider gate.
+        #[test]
+        fn new_landmark_likelihood_is_the_density_at_the_gate(
+            sr_exp in -4.0f32..3.0, sb_exp in -5.0f32..1.0,
+            gate in 0.0f32..100.0, wider in 0.01f32..100.0,
+        ) {
+            let z = RangeBearing {
+                range: 1.0,
+                bearing: 0.0,
+                sigma_range: libm::powf(10.0, sr_exp)
+                    .clamp(SIGMA_RANGE_BOUNDS.0, SIGMA_RANGE_BOUNDS.1),
+                sigma_bearing: libm::powf(10.0, sb_exp)
+                    .clamp(SIGMA_BEARING_BOUNDS.0, SIGMA_BEARING_BOUNDS.1),
+            };
+            prop_assert!(z.is_valid());
+            let l = new_landmark_log_likelihood(&z, gate);
+            let (sr, sb) = (f64::from(z.sigma_range), f64::from(z.sigma_bearing));
+            let want = -0.5 * f64::from(gate) - (2.0 * core::f64::consts::PI * sr * sb).ln();
+            prop_assert!(l.is_finite());
+            let err = (f64::from(l) - want).abs();
+            prop_assert!(err <= 1e-5 * (1.0 + want.abs()), "{} vs {}", l, want);
+            prop_assert!(new_landmark_log_likelihood(&z, gate + wider) < l);
+        }
     }
 }

@@ -13,8 +13,11 @@ pub const MAX_PROPOSAL_SAMPLES: usize = 64;
 
 /// Parameters of the proposal.
 ///
-/// Invariant: `1 ≤ samples ≤ MAX_PROPOSAL_SAMPLES`; radii and floors finite and > 0.
-/// Checked by [`ProposalParams::is_valid`].
+/// Invariant: `1 ≤ samples ≤ MAX_PROPOSAL_SAMPLES`; `0 < δ ≤ MAX_DELTA_SIGMAS`; `0 <
+/// max_delta_xy ≤ MAX_DELTA_XY_M`, `0 < max_delta_theta ≤ π`; each floor between
+/// `MIN_FLOOR_RATIO` times its radius and the radius. The bounds keep every sample offset
+/// finite, and the floor large enough against the samples' spread (at most the radius) that
+/// `Σ_t` stays positive-definite in `f32`. Checked by [`ProposalParams::is_valid`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
@@ -34,17 +37,28 @@ pub struct ProposalParams {
     pub min_sigma_theta: f32,
 }
 
+/// Largest `δ` of [`ProposalParams`], in standard deviations.
+pub const MAX_DELTA_SIGMAS: f32 = 10.0;
+/// Largest sampling radius in position of [`ProposalParams`] (m).
+pub const MAX_DELTA_XY_M: f32 = 10.0;
+/// Smallest floor of [`ProposalParams`] as a fraction of its radius: below about 10⁻³ of the
+/// samples' spread, the floor is under `f32`'s resolution of the weighted covariance and a
+/// peaked likelihood can leave `Σ_t` singular (a property test found it at 1e-5 of the spread).
+pub const MIN_FLOOR_RATIO: f32 = 1e-3;
+
 impl ProposalParams {
     /// True when the type's invariant holds.
     #[must_use]
     pub fn is_valid(&self) -> bool {
-        let pos = |v: f32| v.is_finite() && v > 0.0;
+        let within = |v: f32, hi: f32| v.is_finite() && v > 0.0 && v <= hi;
+        let floor =
+            |f: f32, radius: f32| f.is_finite() && f >= MIN_FLOOR_RATIO * radius && f <= radius;
         (1..=MAX_PROPOSAL_SAMPLES).contains(&(self.samples as usize))
-            && pos(self.delta_sigmas)
-            && pos(self.max_delta_xy)
-            && pos(self.max_delta_theta)
-            && pos(self.min_sigma_xy)
-            && pos(self.min_sigma_theta)
+            && within(self.delta_sigmas, MAX_DELTA_SIGMAS)
+            && within(self.max_delta_xy, MAX_DELTA_XY_M)
+            && within(self.max_delta_theta, core::f32::consts::PI)
+            && floor(self.min_sigma_xy, self.max_delta_xy)
+            && floor(self.min_sigma_theta, self.max_delta_theta)
     }
 }
 
@@ -251,6 +265,8 @@ impl GaussianProposal {
 mod tests {
     extern crate std;
     use super::*;
+    use proptest::prelude::*;
+    use std::vec::Vec;
 
     fn params() -> ProposalParams {
         ProposalParams {
@@ -320,5 +336,450 @@ mod tests {
             GaussianProposal::fit(&Pose2::IDENTITY, &o[..n], &bad[..n], region.log_volume, &p)
                 .is_none()
         );
+    }
+
+    /// Log-uniform positive magnitudes over `10^lo ..= 10^hi`.
+    fn magnitude(lo: f32, hi: f32) -> impl Strategy<Value = f32> {
+        (lo..=hi).prop_map(|e| libm::powf(10.0, e))
+    }
+
+    /// Parameters of the magnitudes a configuration uses.
+    fn usual_params() -> impl Strategy<Value = ProposalParams> {
+        (
+            1u8..=64,
+            0.5f32..4.0,
+            0.01f32..1.0,
+            0.01f32..0.5,
+            // Floors as fractions of their radii, from the invariant's least (1e-3) to 0.1.
+            magnitude(-2.99, -1.0),
+            magnitude(-2.99, -1.0),
+        )
+            .prop_map(
+                |(
+                    samples,
+                    delta_sigmas,
+                    max_delta_xy,
+                    max_delta_theta,
+                    min_sigma_xy,
+                    min_sigma_theta,
+                )| {
+                    ProposalParams {
+                        samples,
+                        delta_sigmas,
+                        max_delta_xy,
+                        max_delta_theta,
+                        min_sigma_xy: min_sigma_xy * max_delta_xy,
+                        min_sigma_theta: min_sigma_theta * max_delta_theta,
+                    }
+                },
+            )
+    }
+
+    /// Any parameters `is_valid` accepts: every float from 10⁻³⁰ to 10³⁰.
+    fn any_valid_params() -> impl Strategy<Value = ProposalParams> {
+        // Every field across the whole range the invariant allows, down to 10⁻³⁰.
+        (
+            1u8..=64,
+            magnitude(-30.0, 1.0),
+            magnitude(-30.0, 1.0),
+            magnitude(-30.0, 0.49),
+            magnitude(-2.99, 0.0),
+            magnitude(-2.99, 0.0),
+        )
+            .prop_map(
+                |(samples, delta_sigmas, max_delta_xy, max_delta_theta, fxy, ftheta)| {
+                    ProposalParams {
+                        samples,
+                        delta_sigmas,
+                        max_delta_xy,
+                        max_delta_theta,
+                        min_sigma_xy: (fxy * max_delta_xy).min(max_delta_xy),
+                        min_sigma_theta: (ftheta * max_delta_theta).min(max_delta_theta),
+                    }
+                },
+            )
+    }
+
+    fn params_strategy() -> impl Strategy<Value = ProposalParams> {
+        prop_oneof![3 => usual_params(), 1 => any_valid_params()]
+    }
+
+    /// A positive semi-definite Hessian `2ᵏ · B Bᵀ` of rank 0 to 3, as a scan match gives, with
+    /// `B` of small integers so that every entry is exact in `f32` and the matrix the code gets
+    /// is PSD exactly (rounding a real product could make it slightly indefinite).
+    fn psd_hessian(max_exp: i32) -> impl Strategy<Value = Matrix3<f32>> {
+        (
+            proptest::array::uniform9(-8i8..=8),
+            0usize..=3,
+            -8..=max_exp,
+        )
+            .prop_map(|(b, rank, k)| {
+                let mut m = Matrix3::from_row_slice(&b.map(f32::from));
+                for c in rank..3 {
+                    m.set_column(c, &Vector3::zeros());
+                }
+                m * m.transpose() * libm::powf(2.0, k as f32)
+            })
+    }
+
+    /// Any float: usual, huge, tiny, zero and non-finite.
+    fn any_f32() -> impl Strategy<Value = f32> {
+        prop_oneof![
+            6 => -10.0f32..10.0,
+            2 => (magnitude(-38.0, 38.0), any::<bool>())
+                .prop_map(|(m, neg)| if neg { -m } else { m }),
+            1 => prop_oneof![
+                Just(f32::NAN),
+                Just(f32::INFINITY),
+                Just(f32::NEG_INFINITY),
+                Just(0.0f32),
+                Just(f32::MAX),
+                Just(f32::MIN),
+            ],
+        ]
+    }
+
+    /// Any Hessian: a scan match's, or arbitrary entries (asymmetric, indefinite, non-finite).
+    fn any_hessian() -> impl Strategy<Value = Matrix3<f32>> {
+        prop_oneof![
+            2 => psd_hessian(20),
+            1 => proptest::array::uniform9(any_f32()).prop_map(|v| Matrix3::from_row_slice(&v)),
+        ]
+    }
+
+    /// `‖L⁻¹ d‖` by forward substitution in `f64`.
+    fn whitened_norm(l: &Matrix3<f32>, d: &[f32; 3]) -> f64 {
+        let l = |r: usize, c: usize| f64::from(l[(r, c)]);
+        let z0 = f64::from(d[0]) / l(0, 0);
+        let z1 = (f64::from(d[1]) - l(1, 0) * z0) / l(1, 1);
+        let z2 = (f64::from(d[2]) - l(2, 0) * z0 - l(2, 1) * z1) / l(2, 2);
+        (z0 * z0 + z1 * z1 + z2 * z2).sqrt()
+    }
+
+    /// The 2-norm condition number of a matrix, in `f64`.
+    fn condition(m: &Matrix3<f32>) -> f64 {
+        let sv = m.map(f64::from).singular_values();
+        sv.max() / sv.min()
+    }
+
+    /// Positive-definite by Sylvester's criterion, in `f64`.
+    fn positive_definite(m: &Matrix3<f32>) -> bool {
+        let a = |r: usize, c: usize| f64::from(m[(r, c)]);
+        let d2 = a(0, 0) * a(1, 1) - a(0, 1) * a(1, 0);
+        let d3 = a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1))
+            - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0))
+            + a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0));
+        m.iter().all(|v| v.is_finite()) && a(0, 0) > 0.0 && d2 > 0.0 && d3 > 0.0
+    }
+
+    /// The region Algorithm 1 samples from: from the Hessian, or (as the filter falls back
+    /// when that cannot be factored) the fixed ellipsoid of the floors.
+    fn region_for(h: &Matrix3<f32>, p: &ProposalParams) -> SampleRegion {
+        SampleRegion::from_hessian(h, p).unwrap_or_else(|| {
+            SampleRegion::fixed(
+                p.min_sigma_xy * p.delta_sigmas,
+                p.min_sigma_theta * p.delta_sigmas,
+                p,
+            )
+        })
+    }
+
+    proptest! {
+        /// For any parameters of a configuration's magnitudes and any Hessian,
+        /// `sample_offsets` writes `min(n_s, out.len())` offsets, the first the mode itself,
+        /// every one finite and inside the region `‖L⁻¹ d‖ < δ` (checked in `f64`, to the
+        /// rounding of `d = L z` in `f32`, which `L⁻¹` amplifies by the condition of `L`).
+        #[test]
+        fn sample_offsets_stay_in_the_region(
+            p in usual_params(),
+            h in any_hessian(),
+            len in 0usize..=MAX_PROPOSAL_SAMPLES + 2,
+            seed in any::<u64>(),
+        ) {
+            let region = region_for(&h, &p);
+            let l = region.shape;
+            prop_assume!(l.iter().all(|v| v.is_finite()) && (0..3).all(|i| l[(i, i)] > 0.0));
+            let mut out = std::vec![[f32::NAN; 3]; len];
+            let mut rng = SlamRng::from_seed(seed);
+            let n = sample_offsets(&p, &region, &mut rng, &mut out);
+            prop_assert_eq!(n, usize::from(p.samples).min(len));
+            if n > 0 {
+                prop_assert_eq!(out[0], [0.0; 3]);
+            }
+            let delta = f64::from(p.delta_sigmas);
+            let tol = 1e-5 + 6.0 * f64::from(f32::EPSILON) * condition(&l);
+            for d in &out[..n] {
+                prop_assert!(d.iter().all(|v| v.is_finite()), "{:?}", d);
+                let r = whitened_norm(&l, d);
+                prop_assert!(r <= delta * (1.0 + tol), "{} > δ = {}: {:?}, {:?}", r, delta, d, l);
+            }
+            // What is past `n` is not written.
+            prop_assert!(out[n..].iter().all(|d| d.iter().all(|v| v.is_nan())));
+        }
+
+        /// The same finiteness for every parameter set `is_valid` accepts.
+        #[test]
+        fn sample_offsets_are_finite_for_any_valid_params(
+            p in any_valid_params(),
+            h in any_hessian(),
+            seed in any::<u64>(),
+        ) {
+            // Failing input: ProposalParams { samples: 2, delta_sigmas: 1e26, max_delta_xy: 1,
+            // max_delta_theta: 1, min_sigma_xy: 1e18, min_sigma_theta: 1 } with a zero Hessian:
+            // `from_hessian` gives the finite shape diag(1e18, 1e18, 1) and `sample_offsets`
+            // (seed 0) writes [−∞, −∞, −5.1e25], because ‖z‖ reaches δ = 1e26 and L z
+            // overflows. Nothing in `is_valid` (or `SlamConfig::validate`) bounds δ · ‖L‖.
+            let region = region_for(&h, &p);
+            let l = region.shape;
+            prop_assume!(l.iter().all(|v| v.is_finite()) && (0..3).all(|i| l[(i, i)] > 0.0));
+            let mut out = [[0.0f32; 3]; MAX_PROPOSAL_SAMPLES];
+            let mut rng = SlamRng::from_seed(seed);
+            let n = sample_offsets(&p, &region, &mut rng, &mut out);
+            for d in &out[..n] {
+                prop_assert!(d.iter().all(|v| v.is_finite()), "{:?} from {:?}", d, p);
+            }
+        }
+
+        /// From a scan match's (positive semi-definite) Hessian, the region is a lower-triangular
+        /// factor with a positive diagonal, its `log_volume` is `ln det L`, and each axis's
+        /// variance lies between the floor and the cap: `floor² ≤ (L Lᵀ)ᵢᵢ ≤ (max_δ/δ)² + floor²`.
+        #[test]
+        fn region_is_floored_and_capped(p in usual_params(), h in psd_hessian(4)) {
+            let r = SampleRegion::from_hessian(&h, &p).unwrap();
+            let l = r.shape;
+            prop_assert!(l.iter().all(|v| v.is_finite()));
+            prop_assert!(l.m12 == 0.0 && l.m13 == 0.0 && l.m23 == 0.0, "{:?}", l);
+            prop_assert!(l.m11 > 0.0 && l.m22 > 0.0 && l.m33 > 0.0);
+            let want = (f64::from(l.m11) * f64::from(l.m22) * f64::from(l.m33)).ln();
+            prop_assert!((f64::from(r.log_volume) - want).abs() <= 1e-5 * (1.0 + want.abs()));
+            let c = l * l.transpose();
+            let floors = [p.min_sigma_xy, p.min_sigma_xy, p.min_sigma_theta];
+            let caps = [p.max_delta_xy, p.max_delta_xy, p.max_delta_theta]
+                .map(|m| f64::from(m) / f64::from(p.delta_sigmas));
+            // `f32` inverts `H + diag(1/cap²)`, whose condition is about ‖H‖·cap²: the
+            // weakest direction is known to that many ε.
+            let weakest = caps.iter().map(|&k| 1.0 / (k * k)).fold(f64::INFINITY, f64::min);
+            let norm = h.iter().map(|v| f64::from(v.abs())).sum::<f64>();
+            let tol = 1e-4 + 20.0 * f64::from(f32::EPSILON) * (1.0 + norm / weakest);
+            for i in 0..3 {
+                let (v, f, k) = (f64::from(c[(i, i)]), f64::from(floors[i]), caps[i]);
+                let (lo, hi) = (f * f, k * k + f * f);
+                prop_assert!(v >= lo * (1.0 - 1e-3), "axis {}: {} below the floor {}", i, v, lo);
+                prop_assert!(v <= hi * (1.0 + tol), "axis {}: {} above the cap {}", i, v, hi);
+            }
+        }
+
+        /// For any Hessian at all (asymmetric, indefinite, NaN, ±∞) and any valid parameters,
+        /// `from_hessian` gives `None` or a usable region: finite lower-triangular factor,
+        /// positive diagonal, finite `log_volume`.
+        #[test]
+        fn region_is_usable_or_none(p in params_strategy(), h in any_hessian()) {
+            if let Some(r) = SampleRegion::from_hessian(&h, &p) {
+                let l = r.shape;
+                prop_assert!(l.iter().all(|v| v.is_finite()), "{:?}", l);
+                prop_assert!(l.m12 == 0.0 && l.m13 == 0.0 && l.m23 == 0.0);
+                prop_assert!(l.m11 > 0.0 && l.m22 > 0.0 && l.m33 > 0.0, "{:?}", l);
+                prop_assert!(r.log_volume.is_finite());
+            }
+        }
+
+        /// `log_mean_exp` is `ln((1/n) Σ exp vⱼ)` (computed naively in `f64`, where that is
+        /// finite), over all `n` entries with −∞ counting as a zero term.
+        #[test]
+        fn log_mean_exp_equals_the_naive_formula(
+            values in proptest::collection::vec(
+                prop_oneof![8 => -60.0f32..60.0, 1 => Just(f32::NEG_INFINITY)],
+                1..=MAX_PROPOSAL_SAMPLES,
+            ),
+        ) {
+            let sum: f64 = values.iter().map(|&v| f64::from(v).exp()).sum();
+            let naive = (sum / values.len() as f64).ln();
+            match log_mean_exp(&values) {
+                Some(r) => {
+                    prop_assert!(naive.is_finite());
+                    let err = (f64::from(r) - naive).abs();
+                    prop_assert!(err <= 1e-5 * (1.0 + naive.abs()), "{} vs {}", r, naive);
+                }
+                None => prop_assert!(values.iter().all(|v| *v == f32::NEG_INFINITY)),
+            }
+        }
+
+        /// For any input, `log_mean_exp` is `None` exactly when no entry is finite, and is never
+        /// NaN or infinite otherwise: it lies between `max + ln(1/n)` and
+        /// `max + ln(finite/n)`, `max` the largest finite entry (NaN and ±∞ ignored, as
+        /// documented), whatever the magnitudes.
+        #[test]
+        fn log_mean_exp_is_finite_and_bounded(
+            values in proptest::collection::vec(any_f32(), 0..=MAX_PROPOSAL_SAMPLES),
+        ) {
+            let finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+            let got = log_mean_exp(&values);
+            if finite.is_empty() {
+                prop_assert_eq!(got, None);
+                return Ok(());
+            }
+            let r = f64::from(got.unwrap());
+            prop_assert!(r.is_finite());
+            let max = f64::from(finite.iter().copied().fold(f32::NEG_INFINITY, f32::max));
+            let n = values.len() as f64;
+            let lo = max + (1.0 / n).ln();
+            let hi = max + (finite.len() as f64 / n).ln();
+            let tol = 1e-6 * max.abs() + 1e-5;
+            prop_assert!(r >= lo - tol && r <= hi + tol, "{} not in [{}, {}]", r, lo, hi);
+        }
+
+        /// For any mode, offsets and log-likelihoods (NaN, ±∞, huge and tiny included) and any
+        /// valid parameters, `fit` gives `None` or a usable proposal: covariance exactly
+        /// symmetric, finite, at least the floor on each axis, with a finite Cholesky factor
+        /// (positive diagonal) that reproduces it; a valid mean; a finite normaliser; draws that
+        /// are valid poses. With no finite log-likelihood it gives `None`.
+        #[test]
+        fn fit_gives_a_usable_proposal_or_none(
+            p in params_strategy(),
+            mode in (any_f32(), any_f32(), any_f32()),
+            samples in proptest::collection::vec(
+                (prop_oneof![
+                    4 => (-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0),
+                    1 => (any_f32(), any_f32(), any_f32()),
+                 ],
+                 prop_oneof![4 => -100.0f32..10.0, 1 => any_f32()]),
+                0..=MAX_PROPOSAL_SAMPLES,
+            ),
+            log_volume in prop_oneof![4 => -30.0f32..5.0, 1 => any_f32()],
+        ) {
+            let mode = Pose2::new(mode.0, mode.1, mode.2);
+            prop_assume!(mode.is_valid());
+            let offsets: Vec<[f32; 3]> = samples.iter().map(|s| [s.0 .0, s.0 .1, s.0 .2]).collect();
+            let ll: Vec<f32> = samples.iter().map(|s| s.1).collect();
+            let got = GaussianProposal::fit(&mode, &offsets, &ll, log_volume, &p);
+            let Some(g) = got else {
+                return Ok(());
+            };
+            prop_assert!(ll.iter().any(|v| v.is_finite()));
+            let c = g.covariance;
+            prop_assert_eq!(c, c.transpose());
+            prop_assert!(c.iter().all(|v| v.is_finite()));
+            let floors = [p.min_sigma_xy, p.min_sigma_xy, p.min_sigma_theta];
+            for i in 0..3 {
+                prop_assert!(c[(i, i)] >= floors[i] * floors[i] * (1.0 - 1e-5));
+            }
+            let l = g.chol;
+            prop_assert!(l.iter().all(|v| v.is_finite()));
+            prop_assert!(l.m12 == 0.0 && l.m13 == 0.0 && l.m23 == 0.0);
+            prop_assert!(l.m11 > 0.0 && l.m22 > 0.0 && l.m33 > 0.0, "{:?}", l);
+            let back = l * l.transpose();
+            for i in 0..3 {
+                for j in 0..3 {
+                    // In f64: the product of two tiny variances underflows f32.
+                    let scale = (f64::from(c[(i, i)]) * f64::from(c[(j, j)])).sqrt();
+                    let err = f64::from((back[(i, j)] - c[(i, j)]).abs());
+                    prop_assert!(err <= 1e-4 * scale, "{:?} vs {:?}", back, c);
+                }
+            }
+            prop_assert!(g.mean.is_valid());
+            prop_assert!(g.log_normalizer.is_finite());
+            // A draw is a valid pose wherever mean plus a few deviations stays inside `f32`.
+            let spread = l.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            if g.mean.x.abs().max(g.mean.y.abs()) < 1e37 && spread < 1e36 {
+                let mut rng = SlamRng::from_seed(1);
+                prop_assert!(g.draw(&mut rng).is_valid());
+            }
+        }
+
+        /// Where the floors are not lost to `f32` next to the samples' spread (offsets within a
+        /// thousand floors, as the sample region's cap and floor keep them in the committed
+        /// configuration), the fit fails only for want of a finite log-likelihood, `Σ_t` is
+        /// positive-definite (checked in `f64`), the mean lies in the box of the samples that
+        /// carry weight, and the normaliser `max + ln(Σ wⱼ / n) + ln V` lies within
+        /// `[max − ln n, max] + ln V`.
+        #[test]
+        fn fit_of_ordinary_samples_is_a_floored_weighted_gaussian(
+            p in usual_params(),
+            spread in magnitude(0.0, 3.0),
+            mode in (-100.0f32..100.0, -100.0f32..100.0, -3.0f32..3.0),
+            samples in proptest::collection::vec(
+                ((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0),
+                 prop_oneof![
+                     6 => -50.0f32..10.0,
+                     1 => Just(f32::NEG_INFINITY),
+                     1 => Just(f32::NAN),
+                 ]),
+                1..=MAX_PROPOSAL_SAMPLES,
+            ),
+            log_volume in -30.0f32..5.0,
+        ) {
+            let mode = Pose2::new(mode.0, mode.1, mode.2);
+            let (sxy, st) = (spread * p.min_sigma_xy, spread * p.min_sigma_theta);
+            let offsets: Vec<[f32; 3]> =
+                samples.iter().map(|s| [s.0 .0 * sxy, s.0 .1 * sxy, s.0 .2 * st]).collect();
+            let ll: Vec<f32> = samples.iter().map(|s| s.1).collect();
+            let got = GaussianProposal::fit(&mode, &offsets, &ll, log_volume, &p);
+            let weighted: Vec<&[f32; 3]> = offsets
+                .iter()
+                .zip(&ll)
+                .filter(|(_, l)| l.is_finite())
+                .map(|(o, _)| o)
+                .collect();
+            if weighted.is_empty() {
+                prop_assert!(got.is_none());
+                return Ok(());
+            }
+            let g = got.unwrap();
+            prop_assert!(positive_definite(&g.covariance), "{:?}", g.covariance);
+            for (k, m) in [(0usize, g.mean.x - mode.x), (1, g.mean.y - mode.y)] {
+                let lo = weighted.iter().map(|o| o[k]).fold(f32::INFINITY, f32::min);
+                let hi = weighted.iter().map(|o| o[k]).fold(f32::NEG_INFINITY, f32::max);
+                let tol = 1e-6 * (1.0 + mode.x.abs().max(mode.y.abs())) + 1e-5 * (hi - lo);
+                let inside = m >= lo - tol && m <= hi + tol;
+                prop_assert!(inside, "{}: {} not in [{}, {}]", k, m, lo, hi);
+            }
+            let finite = ll.iter().copied().filter(|v| v.is_finite());
+            let max = f64::from(finite.fold(f32::NEG_INFINITY, f32::max));
+            let n = ll.len() as f64;
+            let v = f64::from(log_volume);
+            let ln = f64::from(g.log_normalizer);
+            let (lo, hi) = (max - n.ln() + v - 1e-4, max + v + 1e-4);
+            prop_assert!(ln >= lo && ln <= hi, "{} for max {} n {} V {}", ln, max, n, v);
+        }
+
+        /// The module's promise that "a very peaked likelihood cannot make it singular", for
+        /// every floor `is_valid` accepts and offsets anywhere within the sampling radii.
+        #[test]
+        fn a_peaked_likelihood_cannot_make_the_covariance_singular(
+            p in usual_params(),
+            samples in proptest::collection::vec(
+                ((-0.5f32..0.5, -0.5f32..0.5, -0.2f32..0.2), -50.0f32..10.0),
+                1..=MAX_PROPOSAL_SAMPLES,
+            ),
+        ) {
+            // Failing inputs (shrunk by proptest): ProposalParams { samples: 1, delta_sigmas:
+            // 0.5, max_delta_xy: 0.01, max_delta_theta: 0.01, min_sigma_xy: 1.0383645e-5,
+            // min_sigma_theta: 0.01 } with the two samples ([−0.222818, −0.4370569, 0],
+            // 2.7984388) and ([0.3277208, 0, 0], 6.601354), mode identity, log_volume 0: `fit`
+            // gives None (the weighted covariance of two points is rank one and the floor,
+            // 1.1e-10, is below f32's resolution of its 1e-2 entries, so Cholesky fails).
+            // With min_sigma_xy = 2.342988e-20 (from `any_valid_params`), delta_sigmas 1, the
+            // samples ([0.34975418, 0, 0], 0) and ([−0.2308604, −0.3894434, 0], −25.923855)
+            // give Some with covariance [[1.858612e-12, 1.2466519e-12], [1.2466519e-12,
+            // 8.3618355e-13]] in x, y, whose determinant is negative: not positive-definite,
+            // though the doc of `GaussianProposal::covariance` says it is.
+            // Offsets within the sampling radii, as `sample_offsets` draws them.
+            let offsets: Vec<[f32; 3]> = samples
+                .iter()
+                .map(|s| {
+                    [
+                        2.0 * s.0 .0 * p.max_delta_xy,
+                        2.0 * s.0 .1 * p.max_delta_xy,
+                        5.0 * s.0 .2 * p.max_delta_theta,
+                    ]
+                })
+                .collect();
+            let ll: Vec<f32> = samples.iter().map(|s| s.1).collect();
+            let got = GaussianProposal::fit(&Pose2::IDENTITY, &offsets, &ll, 0.0, &p);
+            let Some(g) = got else {
+                return Err(TestCaseError::fail(std::format!("no proposal for {:?}", p)));
+            };
+            prop_assert!(positive_definite(&g.covariance), "{:?}", g.covariance);
+        }
     }
 }
