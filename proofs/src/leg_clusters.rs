@@ -52,9 +52,11 @@ fn full_circle(g: &ScanGeometry, n: usize) -> bool {
 /// to `MAX_CLUSTER_POINTS`); no-return and invalid beams end a run. In a full-circle scan
 /// (`|len · angle_increment| ≥ 2π − |angle_increment|/2`) the run ending at the last beam and
 /// the run starting at beam 0 join when their endpoints are within the gap." — in the order of
-/// `ClusterSet` ("in scan order") as `walk_candidates` states it: "in scan order (starting, in a
-/// full-circle scan, at the first run that does not continue from the previous beam)"; for
-/// scans of at least 2 beams (`n ≥ 2` for the join).
+/// `ClusterSet` as `walk_candidates` states it: "in the order of its lowest-numbered beam (the
+/// order of `ClusterSet`): the walk starts at beam 0, except in a full-circle scan whose last
+/// beam is linked to beam 0, where it starts at the first beam of the run through the seam (the
+/// run that holds beam 0), so that no run is split"; for scans of at least 2 beams (`n ≥ 2`
+/// for the join).
 pub fn expected_clusters<const N: usize>(scan: &LaserScan<N>, p: &ClusterParams) -> Expected {
     let mut e = Expected {
         runs: [Run::default(); MAX_RUNS],
@@ -154,9 +156,9 @@ pub struct ClusterTrace {
 /// `overflow_beams` is 0 exactly when `overflow_clusters` is. Checked by
 /// `ClusterSet::is_valid`." — and the contract of `cluster_scan`: the stored
 /// clusters are the first `MAX_CLUSTERS` candidates of [`expected_clusters`] (first beam,
-/// length and centroid), every member a hit, and "Clusters beyond `MAX_CLUSTERS` are counted in
-/// `overflow_*`": `overflow_clusters` the candidates past the capacity and `overflow_beams`
-/// their beams. "Invalid parameters give an empty set."
+/// length and centroid), every member a hit, and "the rest counted in `overflow_*`":
+/// `overflow_clusters` the candidates past the capacity and `overflow_beams` their beams.
+/// "Invalid parameters give an empty set."
 pub fn check_clusters<const N: usize>(scan: &LaserScan<N>, p: &ClusterParams) -> ClusterTrace {
     let mut set = ClusterSet::new();
     cluster_scan(scan, p, &mut set);
