@@ -157,6 +157,24 @@ impl ContextEkf {
         )
     }
 
+    /// The same landmark with its covariance multiplied by `factor` (less trusted when
+    /// `factor > 1`); `None` when the result would break the invariant (a non-finite or
+    /// non-positive factor, or an overflow to infinity).
+    #[must_use]
+    pub fn inflated(&self, factor: f32) -> Option<Self> {
+        if !(factor.is_finite() && factor > 0.0) {
+            return None;
+        }
+        Self::new(
+            self.mean,
+            [
+                self.cov[0] * factor,
+                self.cov[1] * factor,
+                self.cov[2] * factor,
+            ],
+        )
+    }
+
     /// Mean position.
     #[must_use]
     pub fn mean(&self) -> [f32; 2] {

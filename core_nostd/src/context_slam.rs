@@ -17,7 +17,7 @@
 
 use crate::ancestry::{Ancestry, AncestryError, AncestryNode, NodeId};
 use crate::config::{ConfigError, SlamConfig};
-use crate::context_ekf::RangeBearing;
+use crate::context_ekf::{ContextEkf, RangeBearing};
 use crate::context_map::{
     self, Association, InternedText, Landmark, TextError, TextId, TextInterner, TextObservation,
     TextOutcome,
@@ -83,6 +83,32 @@ pub struct FilterBuffers<'a> {
     pub match_points: &'a mut [MatchPoint],
 }
 
+/// Landmarks beyond a particle's capacity that [`ContextSlam::start_from_map`] still reads
+/// (to count them) before it stops reading.
+pub const MAX_PRIOR_DROPS: usize = 1024;
+
+/// One landmark of a saved map, for [`ContextSlam::start_from_map`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PriorLandmark<'s> {
+    /// The string.
+    pub text: &'s str,
+    /// Where it is.
+    pub ekf: ContextEkf,
+    /// Measurements fused into it (≥ 1, or the landmark is dropped).
+    pub observations: u32,
+}
+
+/// What [`ContextSlam::revise_landmarks`] does with one landmark.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LandmarkFate {
+    /// Left as it is.
+    Keep,
+    /// Its covariance multiplied by the factor: less trusted.
+    Inflate(f32),
+    /// Dropped from the set.
+    Remove,
+}
+
 /// Errors of the filter.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SlamError {
@@ -98,6 +124,9 @@ pub enum SlamError {
     Trajectory(AncestryError),
     /// An earlier error left the filter unable to continue; it keeps reporting it.
     Stopped,
+    /// A saved map could not be started from (names what is wrong). Nothing was kept: the
+    /// filter starts from its first scan as usual.
+    PriorMap(&'static str),
 }
 
 impl From<GridError> for SlamError {
@@ -252,6 +281,8 @@ pub struct ContextSlam<'a> {
     bank: usize,
     rng: SlamRng,
     initial_pose: Pose2,
+    /// The centre the map pyramid was laid out on (the first visit's start; a saved map's).
+    center: [f32; 2],
     odom_last: Option<Pose2>,
     stamp_last: Timestamp,
     odom_at_update: Pose2,
@@ -329,6 +360,7 @@ impl<'a> ContextSlam<'a> {
             bank: 0,
             rng: SlamRng::from_seed(seed),
             initial_pose,
+            center: [initial_pose.x, initial_pose.y],
             odom_last: None,
             stamp_last: Timestamp(0),
             odom_at_update: Pose2::IDENTITY,
@@ -516,7 +548,11 @@ impl<'a> ContextSlam<'a> {
         texts: &[TextObservation<'_>],
     ) -> Result<Outcome, SlamError> {
         let Some(last) = self.odom_last else {
-            self.initialize(scan)?;
+            // Started from a saved map: the first reading only fixes the odometry reference;
+            // its scan is matched against that map from the first update on.
+            if self.layout.is_none() {
+                self.initialize(scan)?;
+            }
             self.odom_last = Some(odometry);
             self.stamp_last = scan.stamp();
             self.odom_at_update = odometry;
@@ -570,7 +606,140 @@ impl<'a> ContextSlam<'a> {
             scan,
             &self.grid_params,
         )?;
+        self.share_first_map()?;
+        self.layout = Some(layout);
+        Ok(())
+    }
+
+    /// Starts every particle at the initial pose in a saved map (the second visit) instead of
+    /// a map of the first scan: the grid pyramid laid out on `center` (the saved map's), the
+    /// given tiles `(index in the pyramid's tile table, cells)` written into one table that all
+    /// particles share copy-on-write, and the given landmarks in every particle's set. Cells
+    /// are saturated into the grid's log-odds limits. Returns how many landmarks were dropped
+    /// (invalid EKF, no observation, an empty or over-long string, a full set or interner).
+    ///
+    /// Must be called before the first reading. On `Err` the filter holds no map and starts
+    /// from its first scan as usual (strings already interned stay in the interner, unused).
+    ///
+    /// Bounded: at most `tiles_per_map` tiles and `landmarks_per_particle` landmarks are taken
+    /// from the iterators (more tiles is an error; more landmarks are dropped and counted).
+    pub fn start_from_map<'t, 's>(
+        &mut self,
+        center: [f32; 2],
+        tiles: impl IntoIterator<Item = (usize, &'t Tile)>,
+        landmarks: impl IntoIterator<Item = PriorLandmark<'s>>,
+    ) -> Result<usize, SlamError> {
+        if self.layout.is_some() || self.odom_last.is_some() {
+            return Err(SlamError::PriorMap("the filter has already started"));
+        }
+        if !(center[0].is_finite() && center[1].is_finite()) {
+            return Err(SlamError::PriorMap("the map centre is not finite"));
+        }
+        let layout = self.config.pyramid(center)?;
+        let result = self.write_prior(tiles, landmarks);
+        if result.is_err() {
+            self.clear_table(0)?;
+            return result;
+        }
+        self.center = center;
+        self.share_first_map()?;
+        self.layout = Some(layout);
+        result
+    }
+
+    fn write_prior<'t, 's>(
+        &mut self,
+        tiles: impl IntoIterator<Item = (usize, &'t Tile)>,
+        landmarks: impl IntoIterator<Item = PriorLandmark<'s>>,
+    ) -> Result<usize, SlamError> {
+        let (lo, hi) = (self.grid_params.min, self.grid_params.max);
+        let first = self.table_range(0);
+        let tpm = self.tiles_per_map;
+        // One more than fits, to tell "exactly full" from "too many".
+        for (taken, (i, cells)) in tiles.into_iter().take(tpm.saturating_add(1)).enumerate() {
+            if taken >= tpm {
+                return Err(SlamError::PriorMap("more tiles than the map holds"));
+            }
+            if cells.iter().all(|&c| c == 0) {
+                continue;
+            }
+            let table = self
+                .tables
+                .get_mut(first.clone())
+                .ok_or(SlamError::BufferSize("tile_tables"))?;
+            let slot = table.get_mut(i).ok_or(SlamError::PriorMap(
+                "a tile index beyond the map's tile table",
+            ))?;
+            if !slot.is_none() {
+                return Err(SlamError::PriorMap("a tile given twice"));
+            }
+            let index = self.arena.make_unique(slot)?;
+            let dst = self
+                .arena
+                .cells_mut(index)
+                .ok_or(SlamError::Map(GridError::Arena(ArenaError::DanglingRef)))?;
+            for (d, &c) in dst.iter_mut().zip(cells.iter()) {
+                *d = c.max(lo).min(hi);
+            }
+        }
+        let lm = self.landmark_range(0);
+        let mut count = 0usize;
+        let mut dropped = 0usize;
+        let lpp = self.landmarks_per_particle;
+        for l in landmarks
+            .into_iter()
+            .take(lpp.saturating_add(MAX_PRIOR_DROPS))
+        {
+            if count >= lpp || !l.ekf.is_valid() || l.observations == 0 {
+                dropped = dropped.saturating_add(1);
+                continue;
+            }
+            let Ok(text) = self.texts.intern(l.text) else {
+                dropped = dropped.saturating_add(1);
+                continue;
+            };
+            let slot = self
+                .landmarks
+                .get_mut(lm.clone())
+                .and_then(|set| set.get_mut(count))
+                .ok_or(SlamError::BufferSize("landmarks"))?;
+            *slot = Landmark {
+                text,
+                ekf: l.ekf,
+                observations: l.observations,
+            };
+            count = count.saturating_add(1);
+        }
+        if let Some(p) = self.particles.get_mut(0) {
+            p.landmarks = u16::try_from(count).unwrap_or(u16::MAX);
+        }
+        Ok(dropped)
+    }
+
+    /// Releases every tile of slot `slot`'s table.
+    fn clear_table(&mut self, slot: usize) -> Result<(), SlamError> {
+        let range = self.table_range(slot);
+        let table = self
+            .tables
+            .get_mut(range)
+            .ok_or(SlamError::BufferSize("tile_tables"))?;
+        for r in table.iter_mut() {
+            self.arena.release(*r)?;
+            *r = TileRef::NONE;
+        }
+        if let Some(p) = self.particles.get_mut(slot) {
+            p.landmarks = 0;
+        }
+        Ok(())
+    }
+
+    /// Gives every particle slot 0's table and landmarks (shared tiles), the initial pose, a
+    /// root trajectory node and a uniform weight.
+    fn share_first_map(&mut self) -> Result<(), SlamError> {
         let root = self.ancestry.push(None, self.initial_pose, 0)?;
+        let first = self.table_range(0);
+        let count = self.particles.first().map_or(0, |p| p.landmarks);
+        let live = usize::from(count).min(self.landmarks_per_particle);
         for k in 1..self.n {
             let dst = self.table_range(k);
             for (i, j) in first.clone().zip(dst) {
@@ -578,6 +747,14 @@ impl<'a> ContextSlam<'a> {
                 self.arena.retain(r)?;
                 if let Some(d) = self.tables.get_mut(j) {
                     *d = r;
+                }
+            }
+            let src = self.landmark_range(0);
+            let dst = self.landmark_range(k);
+            for (i, j) in src.zip(dst).take(live) {
+                let l = self.landmarks.get(i).copied().unwrap_or_default();
+                if let Some(d) = self.landmarks.get_mut(j) {
+                    *d = l;
                 }
             }
             self.ancestry.retain(root)?;
@@ -589,7 +766,7 @@ impl<'a> ContextSlam<'a> {
                 *p = Particle {
                     pose: self.initial_pose,
                     leaf: root,
-                    landmarks: 0,
+                    landmarks: count,
                 };
             }
             if let (Some(l), Some(w)) = (self.log_weights.get_mut(k), self.weights.get_mut(k)) {
@@ -598,8 +775,84 @@ impl<'a> ContextSlam<'a> {
             }
         }
         self.bank = 0;
-        self.layout = Some(layout);
         Ok(())
+    }
+
+    /// The centre the map pyramid is laid out on (save it with the map: a second visit lays
+    /// the same pyramid with [`ContextSlam::start_from_map`]).
+    #[must_use]
+    pub fn map_center(&self) -> [f32; 2] {
+        self.center
+    }
+
+    /// Particle `k`'s known tiles: `(index in the pyramid's tile table, cells)`, every level,
+    /// in table order. Empty before the map has started.
+    pub fn map_tiles(&self, k: usize) -> impl Iterator<Item = (usize, &Tile)> + '_ {
+        let range = if self.layout.is_some() && k < self.n {
+            self.table_range(self.slot(k))
+        } else {
+            0..0
+        };
+        self.tables
+            .get(range)
+            .unwrap_or(&[])
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| Some((i, self.arena.tile(*r)?)))
+    }
+
+    /// Decides each landmark's fate in every particle: kept, its covariance inflated by a
+    /// factor (a landmark that should have been seen and was not is weakened), or removed.
+    /// `fate` sees the string and the EKF. Order of the kept landmarks is preserved. Returns
+    /// how many (particle, landmark) pairs were removed. An inflation that would break the
+    /// EKF's invariant (a non-finite or non-positive factor) keeps the landmark unchanged.
+    ///
+    /// Bounded: `N × landmarks_per_particle` calls of `fate`.
+    pub fn revise_landmarks(
+        &mut self,
+        mut fate: impl FnMut(&str, &Landmark) -> LandmarkFate,
+    ) -> usize {
+        let mut removed = 0usize;
+        for k in 0..self.n {
+            let slot = self.slot(k);
+            let live = self
+                .particles
+                .get(slot)
+                .map_or(0, |p| usize::from(p.landmarks))
+                .min(self.landmarks_per_particle);
+            let range = self.landmark_range(slot);
+            let Some(set) = self.landmarks.get_mut(range) else {
+                continue;
+            };
+            let mut kept = 0usize;
+            for i in 0..live {
+                let Some(l) = set.get(i).copied() else {
+                    break;
+                };
+                let text = self.texts.get(l.text).unwrap_or("");
+                let next = match fate(text, &l) {
+                    LandmarkFate::Keep => Some(l),
+                    LandmarkFate::Inflate(f) => Some(Landmark {
+                        ekf: l.ekf.inflated(f).unwrap_or(l.ekf),
+                        ..l
+                    }),
+                    LandmarkFate::Remove => None,
+                };
+                match next {
+                    Some(l) => {
+                        if let Some(d) = set.get_mut(kept) {
+                            *d = l;
+                        }
+                        kept = kept.saturating_add(1);
+                    }
+                    None => removed = removed.saturating_add(1),
+                }
+            }
+            if let Some(p) = self.particles.get_mut(slot) {
+                p.landmarks = u16::try_from(kept).unwrap_or(u16::MAX);
+            }
+        }
+        removed
     }
 
     fn count_beams<const N: usize>(&mut self, scan: &LaserScan<N>) {

@@ -15,14 +15,16 @@
 //! time the loop spends waiting in `collect` (zero when the filter keeps up) is measured apart
 //! from the control tick's compute.
 
+use crate::context_map_file::{SavedLandmark, SavedMap, SavedTile};
 use crate::filter_memory::FilterMemory;
 use crate::log_replay::describe;
 use crate::map_output::OccupancyImage;
 use crate::pose2d::Pose2d;
 use contextslam_core::config::SlamConfig;
+use contextslam_core::context_ekf::ContextEkf;
 use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::context_map::TextObservation;
-use contextslam_core::context_slam::FilterStats;
+use contextslam_core::context_slam::{FilterStats, LandmarkFate, PriorLandmark};
 use contextslam_core::leg_detector::{
     ClusterParams, ClusterSet, MAX_CLUSTERS, MAX_PEOPLE, Person, beam_weights, classify,
     cluster_scan, pair_legs, suppress_static,
@@ -149,6 +151,22 @@ pub enum WorkerError {
 enum Job {
     Scan(Box<ScanJob>),
     FinalMap(Sender<FinalMap>),
+    Revise(Vec<LandmarkRevision>),
+}
+
+/// A change to the landmarks of every particle: the landmarks with this string whose mean lies
+/// within `radius_m` of `near` are weakened (covariance × `inflate`) or removed
+/// (`inflate == None`).
+#[derive(Clone, Debug)]
+pub struct LandmarkRevision {
+    /// The string.
+    pub text: String,
+    /// Where the landmark is believed to be (m).
+    pub near: [f32; 2],
+    /// How far from `near` a landmark of the string still counts as this one (m).
+    pub radius_m: f32,
+    /// `Some(factor)`: weaken; `None`: remove.
+    pub inflate: Option<f32>,
 }
 
 /// The best particle's map and path at the end, at the filter's full resolution.
@@ -160,6 +178,21 @@ pub struct FinalMap {
     pub path: Vec<Pose2>,
     /// The filter's counters.
     pub stats: FilterStats,
+    /// The best particle's grid tiles and landmarks, as a saved map holds them.
+    pub grid: SavedGrid,
+    /// (particle, landmark) pairs removed by [`FilterWorker::revise_landmarks`].
+    pub removed_landmarks: usize,
+}
+
+/// The parts of a [`SavedMap`] the filter holds.
+#[derive(Clone, Debug, Default)]
+pub struct SavedGrid {
+    /// The centre the pyramid is laid out on.
+    pub center: [f32; 2],
+    /// Every known tile of the pyramid.
+    pub tiles: Vec<SavedTile>,
+    /// The landmarks.
+    pub landmarks: Vec<SavedLandmark>,
 }
 
 /// The filter's thread.
@@ -171,16 +204,19 @@ pub struct FilterWorker {
 }
 
 impl FilterWorker {
-    /// Starts the filter at `start` (map frame) with `seed`.
+    /// Starts the filter at `start` (map frame) with `seed`; in the saved map `prior` when
+    /// given (the second visit), else in a map of its first scan.
     ///
     /// # Errors
-    /// [`WorkerError::Config`] when the configuration is invalid or the memory cannot be had.
+    /// [`WorkerError::Config`] when the configuration is invalid, the memory cannot be had or
+    /// the saved map does not fit the filter.
     pub fn start(
         config: SlamConfig,
         geometry: ScanGeometry,
         start: Pose2,
         seed: u64,
         legs: bool,
+        prior: Option<Arc<SavedMap>>,
     ) -> Result<FilterWorker, WorkerError> {
         config
             .validate()
@@ -203,13 +239,23 @@ impl FilterWorker {
                         return;
                     }
                 };
-                let filter = match ContextSlam::new(config, memory.buffers(), start, seed) {
+                let mut filter = match ContextSlam::new(config, memory.buffers(), start, seed) {
                     Ok(f) => f,
                     Err(e) => {
                         let _ = ready_tx.send(Err(WorkerError::Config(describe(&e))));
                         return;
                     }
                 };
+                let mut bbox = None;
+                if let Some(prior) = &prior {
+                    match start_in_saved_map(&mut filter, prior) {
+                        Ok(b) => bbox = b,
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    }
+                }
                 let _ = ready_tx.send(Ok(()));
                 let mut state = WorkerState {
                     filter,
@@ -221,9 +267,10 @@ impl FilterWorker {
                     weights: vec![1.0; MAX_BEAMS],
                     anchor: start,
                     odometry_at_update: start,
-                    bbox: None,
+                    bbox,
                     last_failures: 0,
                     saturated: config.grid_update_params().max,
+                    removed_landmarks: 0,
                 };
                 // Bounded by the job stream: the loop ends when the sender is dropped.
                 while let Ok(job) = job_rx.recv() {
@@ -231,6 +278,10 @@ impl FilterWorker {
                         Job::Scan(job) => job,
                         Job::FinalMap(reply) => {
                             let _ = reply.send(state.final_map());
+                            continue;
+                        }
+                        Job::Revise(revisions) => {
+                            state.removed_landmarks += state.revise(&revisions);
                             continue;
                         }
                     };
@@ -287,6 +338,20 @@ impl FilterWorker {
         reply_rx.recv().map_err(|_| WorkerError::Gone)
     }
 
+    /// Weakens or removes landmarks in every particle, after the jobs already submitted and
+    /// before the next; does not wait (the count of removals comes with the final map).
+    ///
+    /// # Errors
+    /// [`WorkerError::Gone`] when the thread has stopped.
+    pub fn revise_landmarks(
+        &mut self,
+        revisions: Vec<LandmarkRevision>,
+    ) -> Result<(), WorkerError> {
+        let tx = self.jobs.as_ref().ok_or(WorkerError::Gone)?;
+        tx.send(Job::Revise(revisions))
+            .map_err(|_| WorkerError::Gone)
+    }
+
     /// True when a job awaits collection.
     #[must_use]
     pub fn is_pending(&self) -> bool {
@@ -334,6 +399,8 @@ struct WorkerState<'a> {
     bbox: Option<[f32; 4]>,
     last_failures: u64,
     saturated: i8,
+    /// (particle, landmark) pairs removed by revisions.
+    removed_landmarks: usize,
 }
 
 impl WorkerState<'_> {
@@ -455,11 +522,57 @@ impl WorkerState<'_> {
         self.filter.walk_trajectory(best, |u, p| nodes.push((u, p)));
         nodes.sort_by_key(|(u, _)| *u);
         let path = nodes.into_iter().map(|(_, p)| p).collect();
+        let tiles = self
+            .filter
+            .map_tiles(best)
+            .map(|(index, cells)| SavedTile {
+                index: index as u32,
+                cells: cells.to_vec(),
+            })
+            .collect();
+        let landmarks = self
+            .filter
+            .landmarks(best)
+            .iter()
+            .filter_map(|l| {
+                let c = l.ekf.covariance();
+                Some(SavedLandmark {
+                    text: self.filter.text(l.text)?.to_owned(),
+                    mean: l.ekf.mean(),
+                    cov: [c.m11, 0.5 * (c.m12 + c.m21), c.m22],
+                    observations: l.observations,
+                    seen_from: None,
+                })
+            })
+            .collect();
         FinalMap {
             map,
             path,
             stats: *self.filter.stats(),
+            grid: SavedGrid {
+                center: self.filter.map_center(),
+                tiles,
+                landmarks,
+            },
+            removed_landmarks: self.removed_landmarks,
         }
+    }
+
+    fn revise(&mut self, revisions: &[LandmarkRevision]) -> usize {
+        let filter = &mut self.filter;
+        filter.revise_landmarks(|text, l| {
+            let m = l.ekf.mean();
+            let hit = revisions.iter().find(|r| {
+                r.text == text && (m[0] - r.near[0]).hypot(m[1] - r.near[1]) <= r.radius_m
+            });
+            match hit {
+                None => LandmarkFate::Keep,
+                Some(LandmarkRevision {
+                    inflate: Some(f), ..
+                }) => LandmarkFate::Inflate(*f),
+                Some(_) => LandmarkFate::Remove,
+            }
+        })
     }
 
     fn grow_bbox(&mut self, scan: &LaserScan<MAX_BEAMS>, pose: &Pose2) {
@@ -519,4 +632,57 @@ impl WorkerState<'_> {
             landmarks,
         }))
     }
+}
+
+/// Starts `filter` in the saved map; returns the map's known area (min x, min y, max x, max y)
+/// for the planning window.
+fn start_in_saved_map(
+    filter: &mut ContextSlam<'_>,
+    prior: &SavedMap,
+) -> Result<Option<[f32; 4]>, WorkerError> {
+    let tiles: Vec<(usize, contextslam_core::tile_arena::Tile)> = prior.core_tiles().collect();
+    let landmarks = prior.landmarks.iter().filter_map(|l| {
+        Some(PriorLandmark {
+            text: &l.text,
+            ekf: ContextEkf::new(l.mean, l.cov)?,
+            observations: l.observations,
+        })
+    });
+    let dropped = filter
+        .start_from_map(prior.center, tiles.iter().map(|(i, t)| (*i, t)), landmarks)
+        .map_err(|e| WorkerError::Config(format!("the saved map: {}", describe(&e))))?;
+    if dropped > 0 {
+        return Err(WorkerError::Config(format!(
+            "the saved map: {dropped} landmarks do not fit the filter (raise slam.capacity.landmarks_per_particle / texts)"
+        )));
+    }
+    // The known area: every known cell of the finest level.
+    let Some(grid) = filter.grid(0) else {
+        return Ok(None);
+    };
+    let layout = *grid.layout();
+    let (mut b, mut any) = (
+        [
+            f32::INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NEG_INFINITY,
+        ],
+        false,
+    );
+    let res = layout.resolution();
+    let o = layout.origin();
+    for cy in 0..layout.cells_y() {
+        for cx in 0..layout.cells_x() {
+            if grid.log_odds(cx, cy) != 0 {
+                let (x, y) = (
+                    o[0] + (cx as f32 + 0.5) * res,
+                    o[1] + (cy as f32 + 0.5) * res,
+                );
+                b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+                any = true;
+            }
+        }
+    }
+    Ok(any.then_some(b))
 }

@@ -4,6 +4,7 @@ pub mod atomic_file;
 pub mod bench_logs;
 pub mod carmen;
 pub mod carmen_writer;
+pub mod context_map_file;
 pub mod eval;
 pub mod filter_memory;
 pub mod filter_worker;

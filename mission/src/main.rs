@@ -84,6 +84,11 @@ struct SearchArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Start from a saved context map (the `context_map.cslam` an earlier search wrote): the
+    /// robot localizes in it from its home pose, goes to the aisles the map associates with the
+    /// list, and keeps mapping; the updated map is written to the output directory.
+    #[arg(long, value_name = "FILE")]
+    map: Option<PathBuf>,
 }
 
 #[cfg(feature = "sim")]
@@ -105,6 +110,7 @@ fn search(a: SearchArgs) -> Result<(), String> {
         legs: !a.no_legs,
         lidar_dies_at_s: None,
         progress: !a.quiet,
+        map: a.map,
     };
     let run = run_search(&settings, &options).map_err(|e| e.to_string())?;
     write_search_outputs(&run, &a.out).map_err(|e| e.to_string())?;

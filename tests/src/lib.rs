@@ -64,3 +64,39 @@ pub fn filter_counters(s: &contextslam_core::context_slam::FilterStats) -> [f64;
         s.landmark_updates_rejected as f64,
     ]
 }
+
+/// A synthetic world for the filter tests: wall segments and an exact ray caster.
+pub mod synthetic {
+    /// A wall segment.
+    pub type Segment = ([f32; 2], [f32; 2]);
+
+    /// The rectangle's four walls.
+    pub fn rectangle(x0: f32, y0: f32, x1: f32, y1: f32) -> Vec<Segment> {
+        vec![
+            ([x0, y0], [x1, y0]),
+            ([x1, y0], [x1, y1]),
+            ([x1, y1], [x0, y1]),
+            ([x0, y1], [x0, y0]),
+        ]
+    }
+
+    /// Distance from `origin` along `angle` to the nearest segment (∞ if none).
+    pub fn ray_cast(origin: [f32; 2], angle: f32, segments: &[Segment]) -> f32 {
+        let (dy, dx) = angle.sin_cos();
+        let mut best = f32::INFINITY;
+        for (p, q) in segments {
+            let (ex, ey) = (q[0] - p[0], q[1] - p[1]);
+            let den = dx * ey - dy * ex;
+            if den.abs() < 1e-9 {
+                continue;
+            }
+            let (wx, wy) = (p[0] - origin[0], p[1] - origin[1]);
+            let t = (wx * ey - wy * ex) / den;
+            let u = (wx * dy - wy * dx) / den;
+            if t > 0.0 && (0.0..=1.0).contains(&u) {
+                best = best.min(t);
+            }
+        }
+        best
+    }
+}

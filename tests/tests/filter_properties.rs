@@ -27,6 +27,7 @@ use contextslam_core::{
     Timestamp,
 };
 use contextslam_mission::filter_memory::FilterMemory;
+use contextslam_tests::synthetic::{Segment, ray_cast, rectangle};
 use contextslam_tests::{committed_settings, filter_counters};
 use proptest::prelude::*;
 use std::f32::consts::{FRAC_PI_2, PI};
@@ -74,38 +75,6 @@ fn shrunk(s: Shrink) -> SlamConfig {
 // ---------------------------------------------------------------------------------------------
 // A synthetic world: wall segments, a ray-cast laser, odometry with noise
 // ---------------------------------------------------------------------------------------------
-
-type Segment = ([f32; 2], [f32; 2]);
-
-/// The rectangle's four walls.
-fn rectangle(x0: f32, y0: f32, x1: f32, y1: f32) -> Vec<Segment> {
-    vec![
-        ([x0, y0], [x1, y0]),
-        ([x1, y0], [x1, y1]),
-        ([x1, y1], [x0, y1]),
-        ([x0, y1], [x0, y0]),
-    ]
-}
-
-/// Distance from `origin` along `angle` to the nearest segment (∞ if none).
-fn ray_cast(origin: [f32; 2], angle: f32, segments: &[Segment]) -> f32 {
-    let (dy, dx) = angle.sin_cos();
-    let mut best = f32::INFINITY;
-    for (p, q) in segments {
-        let (ex, ey) = (q[0] - p[0], q[1] - p[1]);
-        let den = dx * ey - dy * ex;
-        if den.abs() < 1e-9 {
-            continue;
-        }
-        let (wx, wy) = (p[0] - origin[0], p[1] - origin[1]);
-        let t = (wx * ey - wy * ex) / den;
-        let u = (wx * dy - wy * dx) / den;
-        if t > 0.0 && (0.0..=1.0).contains(&u) {
-            best = best.min(t);
-        }
-    }
-    best
-}
 
 /// Beams of the test laser: 181 beams over ±90° in 1° steps (180 one-degree intervals).
 const BEAMS: usize = 181;

@@ -19,6 +19,8 @@
 //! The tick's own compute is measured (wall clock) apart from the time spent waiting for the
 //! filter thread, which on a robot runs concurrently.
 
+use crate::context_map_file::SavedMap;
+use crate::filter_worker::SavedGrid;
 use crate::filter_worker::{
     FilterWorker, MAX_BEAMS, MapSnapshot, PendingText, ScanJob, Snapshot, SnapshotOutcome,
     WorkerError,
@@ -28,6 +30,7 @@ use crate::navigation::global_planner::{CostField, PlannerParams, plan};
 use crate::navigation::local_controller::{ControlStatus, ControllerParams, LocalController};
 use crate::search::catalogue::Query;
 use crate::search::host::{MissionEvent, RobotHost};
+use crate::search::revisit::{RevisitParams, VisitMemory};
 use contextslam_core::action_deliberation::{
     AisleCandidate, Command, Deliberation, DeliberationLimits, Event, FailReason, State,
 };
@@ -102,6 +105,10 @@ pub struct MissionConfig {
     pub phi_min: f32,
     /// The robot's start (home) pose in the map frame.
     pub home: Pose2,
+    /// A saved context map to start from (the second visit); `None`: a blind search.
+    pub prior: Option<Arc<SavedMap>>,
+    /// How the second visit checks the saved map.
+    pub revisit: RevisitParams,
 }
 
 impl MissionConfig {
@@ -129,9 +136,14 @@ impl MissionConfig {
             frontiers: FrontierParams::default(),
             phi_min: DEFAULT_PHI_MIN,
             home,
+            prior: None,
+            revisit: RevisitParams::default(),
         }
     }
 }
+
+/// How far outside an aisle's corridor a remembered tag still belongs to it (m).
+pub const REMEMBERED_TAG_MARGIN_M: f32 = 0.3;
 
 /// The local controller's soft margin to static obstacle points, beyond the footprint (m).
 pub const STATIC_SAFETY_M: f32 = 0.15;
@@ -186,6 +198,12 @@ pub struct MissionOutcome {
     pub final_map: Option<crate::map_output::OccupancyImage>,
     /// One row per tick: what the robot believed and did.
     pub trace: Vec<TraceRow>,
+    /// The best particle's grid and landmarks at the end, for the saved map.
+    pub grid: SavedGrid,
+    /// (particle, landmark) pairs the revisions removed from the filter.
+    pub removed_landmarks: usize,
+    /// What this visit confirmed and contradicted of the saved map.
+    pub visit: VisitMemory,
 }
 
 /// One tick of the mission trace (`trace.csv`).
@@ -315,6 +333,7 @@ struct Loop<'q> {
     recover_until: i64,
     outcome: MissionOutcome,
     start_us: i64,
+    memory: VisitMemory,
 }
 
 impl Loop<'_> {
@@ -364,7 +383,15 @@ pub fn run_mission<H: RobotHost>(
 ) -> Result<MissionOutcome, MissionError> {
     let geometry = host.geometry();
     let start = host.now();
-    let worker = FilterWorker::start(config.slam, geometry, config.home, config.seed, config.legs)?;
+    let worker = FilterWorker::start(
+        config.slam,
+        geometry,
+        config.home,
+        config.seed,
+        config.legs,
+        config.prior.clone(),
+    )?;
+    let memory = VisitMemory::new(config.prior.as_deref(), config.revisit);
     let deliberation = Deliberation::new(config.limits, query.len() as u8, start)
         .map_err(|e| MissionError::Config(format!("action deliberation: {e:?}")))?;
     let gate = CommandGate::new(config.gate)
@@ -406,6 +433,7 @@ pub fn run_mission<H: RobotHost>(
         recover_until: i64::MIN / 2,
         outcome: MissionOutcome::default(),
         start_us: start.micros(),
+        memory,
         config,
     };
     let mut readings = vec![BeamReading::NoReturn; MAX_BEAMS];
@@ -449,7 +477,15 @@ pub fn run_mission<H: RobotHost>(
         }
         match host.poll_texts(&mut texts) {
             Ok(p) => {
+                let here = lp.pose();
+                let mut revisions = Vec::new();
                 for s in texts.iter().take(p.written) {
+                    revisions.extend(lp.memory.record_text(
+                        s.text.as_str(),
+                        point_seen(&here, &s.measurement),
+                        [here.x, here.y],
+                        s.stamp.micros(),
+                    ));
                     if let Some(odometry) = lp.odometry_at(s.stamp.micros()) {
                         lp.pending_texts.push(PendingText {
                             text: s.text.as_str().to_owned(),
@@ -459,13 +495,23 @@ pub fn run_mission<H: RobotHost>(
                         });
                     }
                 }
+                if !revisions.is_empty() {
+                    lp.worker.revise_landmarks(revisions)?;
+                }
             }
             Err(e) => device_error(&mut lp.outcome, "text camera", &e),
         }
         let mut found_items = Vec::new();
+        let mut tags_seen = Vec::new();
         match host.poll_tags(&mut tags) {
             Ok(p) => {
+                let here = lp.pose();
                 for s in tags.iter().take(p.written) {
+                    tags_seen.push((
+                        s.id,
+                        point_seen(&here, &s.measurement),
+                        query.tag_product(s.id).unwrap_or_default(),
+                    ));
                     let remaining = lp.deliberation.remaining();
                     for item in query.items_satisfied_by_tag(s.id) {
                         if remaining & (1u32 << item) != 0 && !found_items.contains(&item) {
@@ -513,6 +559,8 @@ pub fn run_mission<H: RobotHost>(
             Err(e) => device_error(&mut lp.outcome, "lidar", &e),
         }
         let pose = lp.pose();
+        lp.memory
+            .record_tick(pose, TICK_US as f64 * 1e-6, &tags_seen);
         lp.outcome.estimate.push((now.micros(), pose));
         lp.mark_read_aisles(pose);
 
@@ -670,8 +718,18 @@ pub fn run_mission<H: RobotHost>(
     );
     lp.outcome.map = lp.map.clone();
     lp.outcome.aisles = lp.aisle_reports();
-    lp.outcome.final_map = lp.worker.final_map()?.map;
+    let last = lp.worker.final_map()?;
+    lp.outcome.final_map = last.map;
+    lp.outcome.grid = last.grid;
+    lp.outcome.removed_landmarks = last.removed_landmarks;
+    lp.outcome.visit = lp.memory;
     Ok(lp.outcome)
+}
+
+/// The map-frame point seen at `z` from `pose`.
+fn point_seen(pose: &Pose2, z: &contextslam_core::context_ekf::RangeBearing) -> [f32; 2] {
+    let a = pose.theta + z.bearing;
+    [pose.x + z.range * a.cos(), pose.y + z.range * a.sin()]
 }
 
 fn device_error(outcome: &mut MissionOutcome, device: &str, e: &impl std::fmt::Debug) {
@@ -769,7 +827,7 @@ impl Loop<'_> {
                 context.iter().map(String::as_str),
                 remaining,
                 self.config.phi_min,
-            );
+            ) | self.remembered_interest(aisle, remaining);
             if interest == 0 {
                 continue;
             }
@@ -796,6 +854,26 @@ impl Loop<'_> {
             .filter(|(_, p, _)| aisle.distance_to(*p) < self.config.aisles.min_width_m * 0.5) // Eq. (20)
             .map(|(s, _, _)| s.clone())
             .collect()
+    }
+
+    /// The list items (of `remaining`) whose products the saved map places in `aisle`: a
+    /// remembered tag is as good a reason to go there as a sign. Tags hang on the shelf faces,
+    /// the edges of the aisle's corridor; the margin beyond them is under any shelf's depth, so
+    /// a tag is never taken for the aisle behind its shelf.
+    fn remembered_interest(
+        &self,
+        aisle: &contextslam_core::aisle_detection::Aisle,
+        remaining: u32,
+    ) -> u32 {
+        let mut mask = 0u32;
+        for (tag, at) in self.memory.known_products() {
+            if aisle.distance_to(at) < REMEMBERED_TAG_MARGIN_M {
+                for item in self.query.items_satisfied_by_tag(tag) {
+                    mask |= 1u32 << item;
+                }
+            }
+        }
+        mask & remaining
     }
 
     fn travel_time(&self, p: [f32; 2]) -> Option<f32> {

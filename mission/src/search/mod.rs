@@ -8,6 +8,7 @@
 //! | [`search_command`] | `contextslam search`: one search, its report and pictures |
 //! | [`context_map_svg`] | the context map picture (Figures 10, 12) |
 //! | [`bench_search`] | `contextslam bench search`: §5.2's trials and generated stores |
+//! | [`revisit`] | the second visit: a saved map's landmarks and products checked, the map updated |
 
 #[cfg(feature = "sim")]
 pub mod bench_search;
@@ -15,5 +16,6 @@ pub mod catalogue;
 pub mod context_map_svg;
 pub mod host;
 pub mod mission_loop;
+pub mod revisit;
 #[cfg(feature = "sim")]
 pub mod search_command;

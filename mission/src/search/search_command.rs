@@ -3,6 +3,7 @@
 //! report (`report.json`), the result table and the pictures.
 
 use crate::atomic_file::{OutputError, write_atomic};
+use crate::context_map_file::{MapFileError, SavedMap};
 use crate::pose2d::Pose2d;
 use crate::search::catalogue::{
     Catalogue, CatalogueError, Query, QueryError, default_catalogue_path,
@@ -50,6 +51,8 @@ pub struct SearchOptions {
     pub lidar_dies_at_s: Option<f64>,
     /// Draw progress and print what is found.
     pub progress: bool,
+    /// Start from this saved context map (the second visit).
+    pub map: Option<PathBuf>,
 }
 
 impl Default for SearchOptions {
@@ -66,6 +69,7 @@ impl Default for SearchOptions {
             legs: true,
             lidar_dies_at_s: None,
             progress: false,
+            map: None,
         }
     }
 }
@@ -110,6 +114,9 @@ pub enum SearchError {
     /// An output could not be written.
     #[error(transparent)]
     Output(#[from] OutputError),
+    /// The saved map cannot be read or written.
+    #[error("--map: {0}")]
+    Map(#[from] MapFileError),
     /// The output directory cannot be created.
     #[error("cannot create the output directory `{}`: {source}", path.display())]
     OutDir {
@@ -246,6 +253,29 @@ pub struct SearchReport {
     pub final_command: (f32, f32),
     /// Final true speed (m/s).
     pub final_speed_mps: f32,
+    /// The saved map's visits before this one (0: a blind search).
+    pub visits_before: u32,
+    /// What this visit made of the saved map (only with `--map`).
+    pub revisit: Option<RevisitReport>,
+}
+
+/// `report.json` → `revisit`: what a second visit confirmed and contradicted.
+#[derive(Clone, Debug, Serialize)]
+pub struct RevisitReport {
+    /// Saved landmarks: no evidence against them.
+    pub landmarks_kept: usize,
+    /// … read again at their place.
+    pub landmarks_confirmed: usize,
+    /// … weakened (their place looked at, their string not read).
+    pub landmarks_weakened: usize,
+    /// … removed.
+    pub landmarks_removed: usize,
+    /// Remembered products not checked.
+    pub products_remembered: usize,
+    /// … seen again.
+    pub products_confirmed: usize,
+    /// … not where remembered: forgotten.
+    pub products_forgotten: usize,
 }
 
 /// Navigation goals by kind.
@@ -281,6 +311,8 @@ pub struct SearchRun {
     pub found_at: Vec<(String, [f32; 2])>,
     /// The mission trace.
     pub trace: Vec<crate::search::mission_loop::TraceRow>,
+    /// The context map to save for the next visit.
+    pub updated_map: SavedMap,
 }
 
 /// The world of a search.
@@ -366,7 +398,13 @@ pub fn run_search_with(
     let mut host = SimHost::new(sim, world.clone(), judge);
     host.print_events = options.progress;
     host.lidar_dies_at_us = options.lidar_dies_at_s.map(|s| (s * 1e6) as i64);
-    let config = MissionConfig::standard(settings.slam, options.seed, options.legs, home);
+    let mut config = MissionConfig::standard(settings.slam, options.seed, options.legs, home);
+    if let Some(path) = &options.map {
+        let prior = SavedMap::load(path)?;
+        prior.check_config(&settings.slam, &settings.hash(), path)?;
+        config.prior = Some(std::sync::Arc::new(prior));
+    }
+    let visits_before = config.prior.as_ref().map_or(0, |p| p.visits);
     let max_ticks = (options.max_seconds * 1e6 / TICK_US as f64) as u64;
     let bar = if options.progress {
         let b = indicatif::ProgressBar::new(config.limits.mission_budget_us as u64 / 1_000_000);
@@ -482,7 +520,28 @@ pub fn run_search_with(
         device_errors: outcome.device_errors.clone(),
         final_command: outcome.last_command,
         final_speed_mps: host.sim.robot_state().v,
+        visits_before,
+        revisit: (visits_before > 0).then(|| {
+            let l = outcome.visit.landmark_verdicts();
+            let p = outcome.visit.product_verdicts();
+            RevisitReport {
+                landmarks_kept: l[0],
+                landmarks_confirmed: l[1],
+                landmarks_weakened: l[2],
+                landmarks_removed: l[3],
+                products_remembered: p[0],
+                products_confirmed: p[1],
+                products_forgotten: p[2],
+            }
+        }),
     };
+    let updated_map = outcome.visit.updated_map(
+        outcome.grid.clone(),
+        &outcome.aisles,
+        home,
+        &settings.hash(),
+        settings.slam.grid.resolution_m,
+    );
     Ok(SearchRun {
         report,
         verdict,
@@ -493,6 +552,7 @@ pub fn run_search_with(
         home: [home.x, home.y],
         found_at,
         trace: outcome.trace,
+        updated_map,
     })
 }
 
@@ -603,6 +663,9 @@ pub fn write_search_outputs(run: &SearchRun, out: &Path) -> Result<(), SearchErr
         map.write_map_server(out, "map")?;
         background = Some(("map.png", map.width, map.height, map.resolution, map.origin));
     }
+    // The saved context map for the next visit (`--map DIR/context_map.cslam`); the
+    // map_server pair `map.pgm` + `map.yaml` is its finest level.
+    run.updated_map.save(&out.join("context_map.cslam"))?;
     let est: Vec<[f32; 2]> = run.estimate.iter().map(|(_, p)| [p.x, p.y]).collect();
     let tru: Vec<[f32; 2]> = run.truth.iter().map(|(_, x, y, _)| [*x, *y]).collect();
     ContextMapPicture {
