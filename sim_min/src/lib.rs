@@ -18,4 +18,7 @@ pub mod sim;
 pub mod sim_config_file;
 pub mod store_generator;
 pub mod world;
+pub mod world_change;
 pub mod world_file;
+
+pub use world_change::{WorldChange, random_changes, with_random_changes};

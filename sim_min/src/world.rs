@@ -44,6 +44,10 @@ pub struct World {
     /// People.
     #[serde(default)]
     pub people: Vec<Person>,
+    /// What changes before a second visit (`world_change`: `World::changed` applies them);
+    /// optional, so files without it stay valid.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<crate::world_change::WorldChange>,
 }
 
 /// A wall segment from `a` to `b`.
@@ -595,6 +599,7 @@ impl World {
             tags: Vec::new(),
             posters: Vec::new(),
             people: Vec::new(),
+            changes: Vec::new(),
         }
     }
 
@@ -762,8 +767,9 @@ impl Checker<'_> {
 }
 
 impl World {
-    /// Checks every rule of `WORLD_FORMAT.md` ("Validation"); the first broken rule is
-    /// reported with `origin` (the file), the item (`shelves[3]`) and the field.
+    /// Checks every rule of `WORLD_FORMAT.md` ("Validation"), and last that the world's
+    /// `changes` apply to it (`world_change`); the first broken rule is reported with `origin`
+    /// (the file), the item (`shelves[3]`, `changes[1]`) and the field.
     ///
     /// # Errors
     /// [`WorldError::Invalid`] naming the rule that is broken.
@@ -1013,6 +1019,8 @@ impl World {
                 ),
             ));
         }
+        // The changes of a second visit last: they apply to the world checked above.
+        crate::world_change::check_changes(self, origin)?;
         Ok(())
     }
 }
