@@ -89,6 +89,13 @@ struct SearchArgs {
     /// list, and keeps mapping; the updated map is written to the output directory.
     #[arg(long, value_name = "FILE")]
     map: Option<PathBuf>,
+    /// Re-arrange the store before the search with random changes drawn from SEED (signs
+    /// swapped or repainted, a product and a shelf moved): the store of a second visit.
+    #[arg(long, value_name = "SEED", conflicts_with = "changed")]
+    change: Option<u64>,
+    /// Apply the world file's own `[[changes]]` before the search.
+    #[arg(long)]
+    changed: bool,
 }
 
 #[cfg(feature = "sim")]
@@ -111,6 +118,8 @@ fn search(a: SearchArgs) -> Result<(), String> {
         lidar_dies_at_s: None,
         progress: !a.quiet,
         map: a.map,
+        change: a.change,
+        apply_changes: a.changed,
     };
     let run = run_search(&settings, &options).map_err(|e| e.to_string())?;
     write_search_outputs(&run, &a.out).map_err(|e| e.to_string())?;
@@ -254,6 +263,62 @@ enum BenchCommand {
     /// (writes DIR/search.json and DIR/tables.md).
     #[cfg(feature = "sim")]
     Search(BenchSearchArgs),
+    /// The second visit: in generated stores, a blind search, a search of the unchanged store
+    /// from its saved map, and of the store re-arranged (blind and from the map); time per
+    /// product, products found, stale landmarks (writes DIR/revisit.json and every search's
+    /// outputs under DIR/stores/).
+    #[cfg(feature = "sim")]
+    Revisit(BenchRevisitArgs),
+}
+
+#[cfg(feature = "sim")]
+#[derive(Args)]
+struct BenchRevisitArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Generated stores (seeds FIRST_SEED, FIRST_SEED + 1, …).
+    #[arg(long, default_value_t = 20)]
+    stores: usize,
+    /// The first store's seed.
+    #[arg(long, default_value_t = 2000)]
+    first_seed: u64,
+    /// Global relocalization trials in the store of identical aisles (0: none).
+    #[arg(long, default_value_t = 20)]
+    relocalization_trials: usize,
+    /// Stores run at once.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Configuration file (default: config/contextslam.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The product catalogue (default: config/products.toml).
+    #[arg(long, value_name = "FILE")]
+    catalogue: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[cfg(feature = "sim")]
+fn bench_revisit(a: BenchRevisitArgs) -> Result<(), String> {
+    use contextslam_mission::search::bench_revisit::{
+        BenchRevisitOptions, figures_table, run_bench_revisit,
+    };
+    let config = a.config.unwrap_or_else(default_config_path);
+    let settings = Settings::load(&config).map_err(|e| e.to_string())?;
+    let options = BenchRevisitOptions {
+        out: a.out.clone(),
+        stores: a.stores,
+        first_seed: a.first_seed,
+        threads: a.threads,
+        catalogue: a.catalogue,
+        progress: !a.quiet,
+        relocalization_trials: a.relocalization_trials,
+    };
+    let figures = run_bench_revisit(&settings, &options).map_err(|e| e.to_string())?;
+    out(&figures_table(&figures))?;
+    out(&format!("wrote {}", a.out.join("revisit.json").display()))
 }
 
 #[cfg(feature = "sim")]
@@ -599,6 +664,8 @@ fn bench(cmd: BenchCommand) -> Result<(), String> {
         BenchCommand::Legs(a) => bench_legs(a),
         #[cfg(feature = "sim")]
         BenchCommand::Search(a) => bench_search(a),
+        #[cfg(feature = "sim")]
+        BenchCommand::Revisit(a) => bench_revisit(a),
     }
 }
 

@@ -301,7 +301,7 @@ pub fn trials(options: &BenchSearchOptions) -> Vec<Trial> {
 
 /// A random list of three items for a generated store: categories on its signs or products on
 /// its tags, drawn from the trial's seed.
-fn generated_list(world: &contextslam_sim::world::World, seed: u64) -> Vec<String> {
+pub fn generated_list(world: &contextslam_sim::world::World, seed: u64) -> Vec<String> {
     let mut rng = contextslam_core::rng::SlamRng::from_seed(seed ^ 0x11_57);
     let mut names: Vec<String> = world.tags.iter().map(|t| t.product.clone()).collect();
     names.sort();
@@ -344,38 +344,10 @@ pub fn run_bench_search(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let results: Mutex<Vec<Option<TrialResult>>> = Mutex::new(vec![None; trials.len()]);
-    let next = Mutex::new(0usize);
-    std::thread::scope(|scope| {
-        for _ in 0..options.threads.max(1) {
-            scope.spawn(|| {
-                // Bounded: each pass takes one trial index, until none is left.
-                loop {
-                    let i = {
-                        let Ok(mut n) = next.lock() else { return };
-                        let i = *n;
-                        *n += 1;
-                        i
-                    };
-                    let Some(trial) = trials.get(i) else { return };
-                    let result = run_trial(settings, trial, catalogue);
-                    if let Ok(mut r) = results.lock()
-                        && let Some(slot) = r.get_mut(i)
-                    {
-                        *slot = Some(result);
-                    }
-                    bar.inc(1);
-                }
-            });
-        }
+    let results = run_parallel(&trials, options.threads, &bar, |trial| {
+        run_trial(settings, trial, catalogue)
     });
     bar.finish_and_clear();
-    let results: Vec<TrialResult> = results
-        .into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .flatten()
-        .collect();
     let mut groups = Vec::new();
     for g in [
         "store-like",
@@ -416,6 +388,47 @@ pub fn run_bench_search(
         tables_markdown(&results).as_bytes(),
     )?;
     Ok(value)
+}
+
+/// Runs `f` on every item with `threads` workers (each search also runs its filter on a thread
+/// of its own), ticking `bar` per item; the results in the items' order.
+pub fn run_parallel<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    bar: &indicatif::ProgressBar,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let results: Mutex<Vec<Option<R>>> = Mutex::new((0..items.len()).map(|_| None).collect());
+    let next = Mutex::new(0usize);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| {
+                // Bounded: each pass takes one item index, until none is left.
+                loop {
+                    let i = {
+                        let Ok(mut n) = next.lock() else { return };
+                        let i = *n;
+                        *n += 1;
+                        i
+                    };
+                    let Some(item) = items.get(i) else { return };
+                    let result = f(item);
+                    if let Ok(mut r) = results.lock()
+                        && let Some(slot) = r.get_mut(i)
+                    {
+                        *slot = Some(result);
+                    }
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    results
+        .into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect()
 }
 
 fn run_trial(settings: &Settings, trial: &Trial, catalogue: &'static Catalogue) -> TrialResult {

@@ -142,6 +142,22 @@ impl MissionConfig {
     }
 }
 
+/// Candidates up to which the second visit's tour is planned over every order (6! = 720).
+pub const TOUR_EXHAUSTIVE: usize = 6;
+
+/// Calls `visit` with every order of `items[k..]` (Heap's recursion; `items.len() − k` levels).
+fn permute(items: &mut [usize], k: usize, visit: &mut impl FnMut(&[usize])) {
+    if k + 1 >= items.len() {
+        visit(items);
+        return;
+    }
+    for i in k..items.len() {
+        items.swap(k, i);
+        permute(items, k + 1, visit);
+        items.swap(k, i);
+    }
+}
+
 /// How far outside an aisle's corridor a remembered tag still belongs to it (m).
 pub const REMEMBERED_TAG_MARGIN_M: f32 = 0.3;
 
@@ -831,18 +847,96 @@ impl Loop<'_> {
             if interest == 0 {
                 continue;
             }
-            let travel = aisle
-                .entrances
-                .iter()
-                .filter_map(|e| self.travel_time(*e))
-                .fold(f32::INFINITY, f32::min);
+            let travel = self.aisle_access(aisle, [pose.x, pose.y]).1;
             candidates.push(AisleCandidate {
                 aisle: index as u8,
                 interest,
                 travel_time_s: travel,
             });
         }
+        if self.config.prior.is_some() {
+            self.plan_tour(&mut candidates);
+        }
         Some(candidates)
+    }
+
+    /// The second visit knows every aisle of interest at once, so it plans the round: each
+    /// candidate's travel time becomes the time of the shortest tour that starts with it,
+    /// visits the other candidates and ends at home (the tail at straight-line distance ÷ top
+    /// speed, between the remembered products of each aisle, or its entrance), and Action
+    /// Deliberation's least-time choice takes the tour's first aisle. A first visit finds
+    /// aisles one at a time; there the greedy choice is all there is.
+    ///
+    /// Exhaustive over orders for up to [`TOUR_EXHAUSTIVE`] candidates, else nearest-next.
+    fn plan_tour(&self, candidates: &mut [AisleCandidate]) {
+        let remaining = self.deliberation.remaining();
+        let sites: Vec<[f32; 2]> = candidates
+            .iter()
+            .map(|c| {
+                let Some(a) = self.tracker.aisles().get(usize::from(c.aisle)) else {
+                    return [f32::NAN; 2];
+                };
+                let at = self.remembered_in(a, remaining);
+                if at.is_empty() {
+                    a.entrances[0]
+                } else {
+                    let n = at.len() as f32;
+                    [
+                        at.iter().map(|p| p[0]).sum::<f32>() / n,
+                        at.iter().map(|p| p[1]).sum::<f32>() / n,
+                    ]
+                }
+            })
+            .collect();
+        let home = [self.config.home.x, self.config.home.y];
+        let speed = self.config.controller.max_linear_mps.max(0.05);
+        let tail = |from: usize, rest: &[usize]| -> f32 {
+            let mut best = f32::INFINITY;
+            let mut order: Vec<usize> = rest.to_vec();
+            let leg = |a: [f32; 2], b: [f32; 2]| distance(a, b) / speed;
+            let length = |order: &[usize]| {
+                let mut t = 0.0;
+                let mut at = sites[from];
+                for &k in order {
+                    t += leg(at, sites[k]);
+                    at = sites[k];
+                }
+                t + leg(at, home)
+            };
+            if order.len() <= TOUR_EXHAUSTIVE {
+                permute(&mut order, 0, &mut |o| best = best.min(length(o)));
+            } else {
+                // Nearest next.
+                let mut left = order.clone();
+                let mut seq = Vec::new();
+                let mut at = sites[from];
+                while !left.is_empty() {
+                    let (i, _) = left
+                        .iter()
+                        .enumerate()
+                        .min_by(|a, b| {
+                            distance(at, sites[*a.1]).total_cmp(&distance(at, sites[*b.1]))
+                        })
+                        .unwrap_or((0, &0));
+                    let k = left.swap_remove(i);
+                    at = sites[k];
+                    seq.push(k);
+                }
+                best = length(&seq);
+            }
+            best
+        };
+        let tours: Vec<f32> = (0..candidates.len())
+            .map(|c| {
+                let rest: Vec<usize> = (0..candidates.len()).filter(|&k| k != c).collect();
+                candidates[c].travel_time_s + tail(c, &rest)
+            })
+            .collect();
+        for (c, t) in candidates.iter_mut().zip(tours) {
+            if t.is_finite() {
+                c.travel_time_s = t;
+            }
+        }
     }
 
     fn aisle_context(&self, aisle: &contextslam_core::aisle_detection::Aisle) -> Vec<String> {
@@ -874,6 +968,58 @@ impl Loop<'_> {
             }
         }
         mask & remaining
+    }
+
+    /// The entrance of `aisle` to drive to from `here` and the time it costs (s): least time
+    /// to the aisle's remembered products of the list through it (the second visit), else
+    /// least time to reach it. Infinite when neither entrance can be reached.
+    fn aisle_access(
+        &self,
+        aisle: &contextslam_core::aisle_detection::Aisle,
+        here: [f32; 2],
+    ) -> ([f32; 2], f32) {
+        let inside = self.remembered_in(aisle, self.deliberation.remaining());
+        let speed = self.config.controller.max_linear_mps.max(0.05);
+        let e = aisle.entrances;
+        let cost = |p: [f32; 2]| {
+            let on = inside
+                .iter()
+                .map(|q| distance(p, *q))
+                .fold(0.0f32, f32::max);
+            self.travel_time(p)
+                .map_or(f32::INFINITY, |t| t + on / speed)
+        };
+        let (c0, c1) = (cost(e[0]), cost(e[1]));
+        if c0.is_infinite() && c1.is_infinite() {
+            // Neither reachable on the costmap: the nearer, for a plan that may yet succeed.
+            let near = if distance(here, e[0]) <= distance(here, e[1]) {
+                e[0]
+            } else {
+                e[1]
+            };
+            return (near, f32::INFINITY);
+        }
+        if c0 <= c1 { (e[0], c0) } else { (e[1], c1) }
+    }
+
+    /// Where the saved map places products of `remaining` items in `aisle`.
+    fn remembered_in(
+        &self,
+        aisle: &contextslam_core::aisle_detection::Aisle,
+        remaining: u32,
+    ) -> Vec<[f32; 2]> {
+        self.memory
+            .known_products()
+            .filter(|(tag, at)| {
+                aisle.distance_to(*at) < REMEMBERED_TAG_MARGIN_M
+                    && self
+                        .query
+                        .items_satisfied_by_tag(*tag)
+                        .into_iter()
+                        .any(|i| remaining & (1u32 << i) != 0)
+            })
+            .map(|(_, at)| at)
+            .collect()
     }
 
     fn travel_time(&self, p: [f32; 2]) -> Option<f32> {
@@ -952,16 +1098,10 @@ impl Loop<'_> {
                     }
                     return;
                 }
-                self.tracker.aisles().get(usize::from(aisle)).map(|a| {
-                    let e = a.entrances;
-                    let t0 = self
-                        .travel_time(e[0])
-                        .unwrap_or(distance(here, e[0]) * 10.0);
-                    let t1 = self
-                        .travel_time(e[1])
-                        .unwrap_or(distance(here, e[1]) * 10.0);
-                    (GoalKind::Entrance, if t0 <= t1 { e[0] } else { e[1] })
-                })
+                self.tracker
+                    .aisles()
+                    .get(usize::from(aisle))
+                    .map(|a| (GoalKind::Entrance, self.aisle_access(a, here).0))
             }
             Command::TraverseAisle { aisle } => {
                 self.tracker.aisles().get(usize::from(aisle)).map(|a| {

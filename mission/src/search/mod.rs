@@ -9,13 +9,19 @@
 //! | [`context_map_svg`] | the context map picture (Figures 10, 12) |
 //! | [`bench_search`] | `contextslam bench search`: §5.2's trials and generated stores |
 //! | [`revisit`] | the second visit: a saved map's landmarks and products checked, the map updated |
+//! | [`bench_revisit`] | `contextslam bench revisit`: second visits to unchanged and changed stores |
 
+#[cfg(feature = "sim")]
+pub mod bench_revisit;
 #[cfg(feature = "sim")]
 pub mod bench_search;
 pub mod catalogue;
 pub mod context_map_svg;
 pub mod host;
 pub mod mission_loop;
+pub mod relocalization;
+#[cfg(feature = "sim")]
+pub mod relocalization_trials;
 pub mod revisit;
 #[cfg(feature = "sim")]
 pub mod search_command;

@@ -298,6 +298,18 @@ impl VisitMemory {
             .map(|c| (c.saved.tag, c.saved.position))
     }
 
+    /// True when this visit looked at the place of a saved landmark of `text` near `at`
+    /// (other strings read there from its side) — the visit that should remove it if it is
+    /// gone.
+    #[must_use]
+    pub fn looked_at(&self, text: &str, at: [f32; 2]) -> bool {
+        self.landmarks.iter().any(|c| {
+            c.saved.text == text
+                && distance(c.saved.mean, at) <= self.params.place_radius_m
+                && c.missed_frames > 0
+        })
+    }
+
     /// How many saved landmarks ended in each verdict: kept, confirmed, weakened, removed.
     #[must_use]
     pub fn landmark_verdicts(&self) -> [usize; 4] {

@@ -53,6 +53,10 @@ pub struct SearchOptions {
     pub progress: bool,
     /// Start from this saved context map (the second visit).
     pub map: Option<PathBuf>,
+    /// Change the store first: random changes drawn from this seed (`--change SEED`).
+    pub change: Option<u64>,
+    /// Change the store first by the world file's own `[[changes]]` (`--changed`).
+    pub apply_changes: bool,
 }
 
 impl Default for SearchOptions {
@@ -70,6 +74,8 @@ impl Default for SearchOptions {
             lidar_dies_at_s: None,
             progress: false,
             map: None,
+            change: None,
+            apply_changes: false,
         }
     }
 }
@@ -313,6 +319,8 @@ pub struct SearchRun {
     pub trace: Vec<crate::search::mission_loop::TraceRow>,
     /// The context map to save for the next visit.
     pub updated_map: SavedMap,
+    /// What the visit made of the saved map.
+    pub visit: crate::search::revisit::VisitMemory,
 }
 
 /// The world of a search.
@@ -351,6 +359,33 @@ pub fn search_world(world: &str, people: Option<usize>) -> Result<World, SearchE
     }
 }
 
+/// The store as this visit finds it: `options.change` draws random changes (a re-arranged
+/// store: signs swapped or repainted, products and shelves moved), `options.apply_changes`
+/// applies the world file's own `[[changes]]`.
+///
+/// # Errors
+/// [`SearchError::Store`] when the changes cannot be drawn or applied (naming the change).
+pub fn changed_world(world: World, options: &SearchOptions) -> Result<World, SearchError> {
+    let store_err = |message: String| SearchError::Store {
+        world: options.world.clone(),
+        message,
+    };
+    let world = match options.change {
+        Some(seed) => contextslam_sim::with_random_changes(world, seed)
+            .map_err(|e| store_err(format!("--change {seed}: {e}")))?,
+        None if options.apply_changes => {
+            if world.changes.is_empty() {
+                return Err(store_err(
+                    "--changed: the world lists no [[changes]]".into(),
+                ));
+            }
+            world
+        }
+        None => return Ok(world),
+    };
+    world.changed().map_err(|e| store_err(e.to_string()))
+}
+
 /// Runs one search.
 ///
 /// # Errors
@@ -381,7 +416,7 @@ pub fn run_search_with(
             options.max_seconds
         )));
     }
-    let world = search_world(&options.world, options.people)?;
+    let world = changed_world(search_world(&options.world, options.people)?, options)?;
     let tags: Vec<(u32, String)> = world
         .tags
         .iter()
@@ -553,6 +588,7 @@ pub fn run_search_with(
         found_at,
         trace: outcome.trace,
         updated_map,
+        visit: outcome.visit,
     })
 }
 
