@@ -96,6 +96,16 @@ struct SearchArgs {
     /// Apply the world file's own `[[changes]]` before the search.
     #[arg(long)]
     changed: bool,
+    /// Put the robot at X,Y,THETA (m, m, rad) instead of at home without telling it: it turns
+    /// in place and relocalizes globally in the --map first.
+    #[arg(
+        long,
+        value_name = "X,Y,THETA",
+        value_delimiter = ',',
+        requires = "map",
+        allow_negative_numbers = true
+    )]
+    start: Option<Vec<f32>>,
 }
 
 #[cfg(feature = "sim")]
@@ -120,6 +130,17 @@ fn search(a: SearchArgs) -> Result<(), String> {
         map: a.map,
         change: a.change,
         apply_changes: a.changed,
+        start: match a.start.as_deref() {
+            None => None,
+            Some(&[x, y, theta]) if [x, y, theta].iter().all(|v| v.is_finite()) => {
+                Some([x, y, theta])
+            }
+            Some(v) => {
+                return Err(format!(
+                    "--start {v:?}: three finite numbers X,Y,THETA (m, m, rad) are needed"
+                ));
+            }
+        },
     };
     let run = run_search(&settings, &options).map_err(|e| e.to_string())?;
     write_search_outputs(&run, &a.out).map_err(|e| e.to_string())?;

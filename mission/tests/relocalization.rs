@@ -18,7 +18,8 @@ use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::geometry::Pose2;
 use contextslam_mission::context_map_file::{DenseGrid, SavedLandmark, SavedMap};
 use contextslam_mission::search::relocalization::{
-    Relocalization, RelocalizationError, RelocalizationParams, ScanSample, TextSample, relocalize,
+    Relocalization, RelocalizationError, RelocalizationParams, ScanSample, TextSample, TurnOptions,
+    relocalize,
 };
 use contextslam_mission::search::relocalization_trials::{
     RelocalizationTrial, TrialOptions, TrialSummary, run_relocalization_trials,
@@ -232,7 +233,10 @@ fn without_text(map: &SavedMap, label: &str) {
     let f = fixture();
     let sim_config = load_sim_config(None).expect("sim config");
     let options = TrialOptions {
-        use_text: false,
+        turn: TurnOptions {
+            use_text: false,
+            ..TurnOptions::default()
+        },
         ..TrialOptions::default()
     };
     let trials = run_relocalization_trials_with(
@@ -560,6 +564,48 @@ fn the_same_input_gives_bit_identical_output() {
     let r1 = relocalize(&g, &map.landmarks, &scans, &[], &p).unwrap();
     let r2 = relocalize(&g, &map.landmarks, &scans, &[], &p).unwrap();
     assert_eq!(bits(&r1), bits(&r2));
+}
+
+/// The product's path, closed loop: the robot is put in the middle of an aisle without being
+/// told; `search --map --start` turns, relocalizes in the saved map, then finds its list and
+/// goes home. A start inside a shelf is refused before anything moves.
+#[test]
+fn a_search_from_an_unknown_start_relocalizes_and_finds_the_list() {
+    let f = fixture();
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let path = dir.path().join("identical-aisles.cslam");
+    f.searched.save(&path).expect("the map saves");
+    let world = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../sim_min/worlds/identical-aisles.toml")
+        .to_string_lossy()
+        .into_owned();
+    let options = SearchOptions {
+        world: world.clone(),
+        products: vec!["rice".into(), "tea".into()],
+        map: Some(path.clone()),
+        start: Some([5.8, 5.0, 2.0]),
+        world_seed: 3,
+        ..SearchOptions::default()
+    };
+    let run = run_search(&settings(), &options).expect("the search runs");
+    let r = run.report.relocalization.clone().expect("relocalized");
+    assert!(r.error_m < 0.3 && r.error_rad < 0.1, "{r:?}");
+    assert!(r.time_s <= 30.0, "{r:?}");
+    assert!(
+        run.report.products.iter().all(|p| p.found),
+        "{:?}",
+        run.report.products
+    );
+    assert!(run.report.returned_home);
+    assert_eq!(run.report.collisions, 0);
+    let inside = SearchOptions {
+        start: Some([6.95, 5.0, 0.0]),
+        ..options
+    };
+    let e = run_search(&settings(), &inside)
+        .err()
+        .expect("a start in a shelf is refused");
+    assert!(e.to_string().contains("does not fit there"), "{e}");
 }
 
 proptest! {

@@ -108,6 +108,7 @@ pub fn relocalization_figures(
     trials: usize,
     catalogue: &'static Catalogue,
 ) -> Result<RelocalizationFigures, SearchError> {
+    use crate::search::relocalization::TurnOptions;
     use crate::search::relocalization_trials::{
         TrialOptions, TrialSummary, run_relocalization_trials_with,
     };
@@ -136,7 +137,10 @@ pub fn relocalization_figures(
             trials,
             RELOCALIZATION_SEED,
             &TrialOptions {
-                use_text,
+                turn: TurnOptions {
+                    use_text,
+                    ..TurnOptions::default()
+                },
                 ..TrialOptions::default()
             },
         )

@@ -132,6 +132,19 @@ mod sim_host {
         }
     }
 
+    /// The bare simulator as a robot: time passes by its physics steps, and nobody referees
+    /// (the relocalization trials, which judge by the truth themselves).
+    impl RobotHost for Sim {
+        fn wait_until(&mut self, t: Timestamp) {
+            // Bounded: the clock advances one physics step per pass.
+            while self.time() < t {
+                self.step();
+            }
+        }
+
+        fn notify(&mut self, _event: &MissionEvent) {}
+    }
+
     impl RobotHost for SimHost {
         fn wait_until(&mut self, t: Timestamp) {
             // Bounded: the clock advances one physics step per pass.

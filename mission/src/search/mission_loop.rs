@@ -107,6 +107,9 @@ pub struct MissionConfig {
     pub home: Pose2,
     /// A saved context map to start from (the second visit); `None`: a blind search.
     pub prior: Option<Arc<SavedMap>>,
+    /// Where the robot starts in the map frame when that is not home (found by global
+    /// relocalization in `prior`); `None`: at home.
+    pub start: Option<Pose2>,
     /// How the second visit checks the saved map.
     pub revisit: RevisitParams,
 }
@@ -137,6 +140,7 @@ impl MissionConfig {
             phi_min: DEFAULT_PHI_MIN,
             home,
             prior: None,
+            start: None,
             revisit: RevisitParams::default(),
         }
     }
@@ -355,7 +359,7 @@ struct Loop<'q> {
 impl Loop<'_> {
     fn pose(&self) -> Pose2 {
         let Some(s) = &self.snapshot else {
-            return self.config.home;
+            return self.config.start.unwrap_or(self.config.home);
         };
         let Some(&(_, odo)) = self.odometry.back() else {
             return s.pose_at_update;
@@ -402,7 +406,7 @@ pub fn run_mission<H: RobotHost>(
     let worker = FilterWorker::start(
         config.slam,
         geometry,
-        config.home,
+        config.start.unwrap_or(config.home),
         config.seed,
         config.legs,
         config.prior.clone(),

@@ -1046,6 +1046,182 @@ fn hill_climb(
     pose
 }
 
+/// How the robot gathers what [`relocalize`] needs: it turns in place.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TurnOptions {
+    /// Turn rate (rad/s): slow enough that the 5 Hz text camera, ±1 rad wide, sees every sign
+    /// in range about 16 times per turn.
+    pub turn_rate_rps: f32,
+    /// Most turns (each ends with an attempt).
+    pub max_turns: u32,
+    /// Time budget (s): a further turn is started only if it ends within it.
+    pub budget_s: f64,
+    /// Pass the text sightings to the method (false: the laser alone).
+    pub use_text: bool,
+}
+
+impl Default for TurnOptions {
+    fn default() -> Self {
+        TurnOptions {
+            turn_rate_rps: 0.6,
+            max_turns: 2,
+            budget_s: 30.0,
+            use_text: true,
+        }
+    }
+}
+
+/// What [`turn_and_relocalize`] declared.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Declared {
+    /// The method's last answer.
+    pub answer: Relocalization,
+    /// The odometry pose once the robot has come to rest after the turns: the map pose of the
+    /// robot is `answer.frame ⊕ odometry`.
+    pub odometry: Pose2,
+    /// Time from the start of the turn to the last scan of the answer (µs).
+    pub time_us: i64,
+    /// Wall time of the answer's [`relocalize`] (ms).
+    pub compute_ms: f64,
+    /// Turns made.
+    pub turns: u32,
+}
+
+/// Robot-frame hit points of one scan: finite ranges within the lidar's limits, through the
+/// sensor's mounting pose.
+#[must_use]
+pub fn scan_points(
+    geometry: &contextslam_core::laser_scan::ScanGeometry,
+    readings: &[contextslam_core::laser_scan::BeamReading],
+) -> Vec<[f32; 2]> {
+    use contextslam_core::laser_scan::BeamReading;
+    readings
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| match r {
+            BeamReading::Range(d)
+                if d.is_finite() && *d >= geometry.min_range && *d <= geometry.max_range =>
+            {
+                let a = geometry.angle_min + k as f32 * geometry.angle_increment;
+                let (s, c) = a.sin_cos();
+                Some(geometry.sensor_pose.transform_point([d * c, d * s]))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// Global relocalization on a robot (the HAL traits): turns in place at the control tick,
+/// gathering scans and text sightings with the odometry of their time; after each full turn
+/// (by its own odometry) calls [`relocalize`] on everything gathered; declares the first
+/// accepted answer, or the last one when the turns or the budget run out; then stops and waits
+/// for the base to come to rest. A device error is skipped (the next tick polls again).
+///
+/// Bounded: `budget_s` of control ticks, plus one second to stop.
+///
+/// # Errors
+/// [`RelocalizationError`] when the method refuses what was gathered (no scan at all).
+pub fn turn_and_relocalize<H: crate::search::host::RobotHost>(
+    host: &mut H,
+    grid: &DenseGrid,
+    landmarks: &[SavedLandmark],
+    params: &RelocalizationParams,
+    turn: &TurnOptions,
+) -> Result<Declared, RelocalizationError> {
+    use crate::search::mission_loop::TICK_US;
+    use contextslam_core::laser_scan::BeamReading;
+    use contextslam_core::time::Timestamp;
+    use contextslam_hal::{TextSighting, VelocityCommand};
+    let geometry = host.geometry();
+    let start = host.now().micros();
+    let budget_us = (turn.budget_s.max(0.0) * 1e6) as i64;
+    let full = 2.0 * core::f32::consts::PI;
+    let rate = if turn.turn_rate_rps.is_finite() && turn.turn_rate_rps > 0.0 {
+        turn.turn_rate_rps
+    } else {
+        TurnOptions::default().turn_rate_rps
+    };
+    // One turn with a margin for the acceleration, to decide whether another fits.
+    let turn_us = (f64::from(full / rate) * 1e6 * 1.05) as i64;
+    let mut readings = vec![BeamReading::NoReturn; crate::filter_worker::MAX_BEAMS];
+    let mut sightings = vec![TextSighting::default(); 256];
+    let mut scans: Vec<ScanSample> = Vec::new();
+    let mut texts: Vec<TextSample> = Vec::new();
+    let mut odometry: Option<Pose2> = None;
+    let (mut turned, mut turns, mut last_scan_us) = (0.0f32, 0u32, start);
+    let mut declared: Option<(Relocalization, f64)> = None;
+    let spin = VelocityCommand {
+        linear_mps: 0.0,
+        angular_rps: rate,
+    };
+    let attempt = |scans: &[ScanSample], texts: &[TextSample]| {
+        let used: &[TextSample] = if turn.use_text { texts } else { &[] };
+        let t0 = std::time::Instant::now();
+        relocalize(grid, landmarks, scans, used, params)
+            .map(|a| (a, t0.elapsed().as_secs_f64() * 1e3))
+    };
+    let ticks = budget_us / TICK_US + 1;
+    for k in 1..=ticks {
+        // A base that refuses the command does not turn; the budget then ends the attempt.
+        let _ = host.send_velocity(spin);
+        host.wait_until(Timestamp(start + k * TICK_US));
+        if let Ok(Some(o)) = host.poll_odometry() {
+            if let Some(prev) = odometry {
+                turned += contextslam_core::geometry::wrap_angle(o.pose.theta - prev.theta).abs();
+            }
+            odometry = Some(o.pose);
+        }
+        let Some(odo) = odometry else { continue };
+        if let Ok(Some(header)) = host.poll_scan(&mut readings) {
+            scans.push(ScanSample {
+                odometry: odo,
+                points: scan_points(&geometry, readings.get(..header.beams).unwrap_or(&[])),
+            });
+            last_scan_us = host.now().micros();
+        }
+        if let Ok(polled) = host.poll_texts(&mut sightings) {
+            for s in sightings.iter().take(polled.written) {
+                texts.push(TextSample {
+                    odometry: odo,
+                    text: s.text.as_str().to_owned(),
+                    measurement: s.measurement,
+                });
+            }
+        }
+        let done = (turned / full) as u32;
+        if done > turns && !scans.is_empty() {
+            turns = done;
+            let (answer, ms) = attempt(&scans, &texts)?;
+            declared = Some((answer, ms));
+            let another_fits = host.now().micros() - start + turn_us <= budget_us;
+            if answer.accepted || turns >= turn.max_turns || !another_fits {
+                break;
+            }
+        }
+    }
+    let (answer, compute_ms) = match declared {
+        Some(d) => d,
+        // The budget ended before a full turn: what was gathered is used as it is.
+        None => attempt(&scans, &texts)?,
+    };
+    // Come to rest (a second of stop commands at the tick), then read where odometry ended.
+    let end = host.now().micros();
+    for k in 1..=10 {
+        let _ = host.send_velocity(VelocityCommand::STOP);
+        host.wait_until(Timestamp(end + k * TICK_US));
+        if let Ok(Some(o)) = host.poll_odometry() {
+            odometry = Some(o.pose);
+        }
+    }
+    Ok(Declared {
+        answer,
+        odometry: odometry.unwrap_or(Pose2::IDENTITY),
+        time_us: last_scan_us - start,
+        compute_ms,
+        turns,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

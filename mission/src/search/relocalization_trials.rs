@@ -3,14 +3,12 @@
 //!
 //! One trial: a seeded random start in the world's free space (reachable from home, at least
 //! [`TrialOptions::clearance_m`] from every obstacle, any heading); the simulator started there;
-//! the robot turns in place at [`TrialOptions::turn_rate_rps`] for one full turn (measured by its
-//! own odometry), collecting lidar scans (robot-frame hit points) and text sightings, each with
-//! the odometry at its time; then [`relocalize`]. When the answer is not accepted and a further
-//! turn still ends within [`TrialOptions::budget_s`], the robot turns once more and tries again
-//! with everything gathered ([`TrialOptions::max_turns`]); the last answer is declared either
-//! way.
+//! the robot relocalizes as it would on a real base, by [`turn_and_relocalize`]: it turns in
+//! place ([`TurnOptions`]), collecting lidar scans and text sightings with the odometry of their
+//! time, calls [`relocalize`](crate::search::relocalization::relocalize) after each full turn
+//! until an answer is accepted or the turns or the budget run out, and comes to rest.
 //!
-//! **Success** is an *accepted* answer whose pose, at the last scan, is within
+//! **Success** is an *accepted* answer whose pose, once the robot is at rest, is within
 //! [`POSITION_TOLERANCE_M`] and [`HEADING_TOLERANCE_RAD`] of the simulator's truth: a robot does
 //! not act on an answer it did not accept, so a right guess that was not accepted is not a
 //! success (it is counted in [`RelocalizationTrial::correct`]). **time_s** is the simulated time
@@ -23,16 +21,14 @@
 
 use crate::context_map_file::{DenseGrid, MapFileError, SavedLandmark, SavedMap, SavedTile};
 use crate::search::relocalization::{
-    Relocalization, RelocalizationError, RelocalizationParams, ScanSample, TextSample, relocalize,
+    Relocalization, RelocalizationError, RelocalizationParams, TurnOptions, turn_and_relocalize,
 };
 use crate::settings::Settings;
 use crate::sim_run::{SimRunError, load_sim_config};
 use contextslam_core::geometry::{Pose2, wrap_angle};
-use contextslam_core::laser_scan::{BeamReading, ScanGeometry};
 use contextslam_core::occupancy_grid::LOG_ODDS_UNIT;
 use contextslam_core::rng::SlamRng;
 use contextslam_core::tile_arena::{TILE_CELLS, TILE_SIDE};
-use contextslam_hal::{DifferentialBase, Lidar, TextCamera, TextSighting, VelocityCommand};
 use contextslam_sim::sensors::{SensorError, text_targets};
 use contextslam_sim::sim::{Sim, SimConfig, SimError};
 use contextslam_sim::store_generator::FreeSpace;
@@ -53,15 +49,8 @@ const START_ATTEMPTS: usize = 100_000;
 pub struct TrialOptions {
     /// The method's parameters.
     pub params: RelocalizationParams,
-    /// Turn rate of the turn in place (rad/s): slow enough that the 5 Hz text camera, ±1 rad
-    /// wide, sees every sign in range ≈ 16 times per turn.
-    pub turn_rate_rps: f32,
-    /// Most turns (each ends with an attempt).
-    pub max_turns: u32,
-    /// Simulated-time budget (s): a further turn is started only if it ends within it.
-    pub budget_s: f64,
-    /// Pass the text sightings to the method (false: the laser alone, to show the ambiguity).
-    pub use_text: bool,
+    /// How the robot turns and when it declares.
+    pub turn: TurnOptions,
     /// Least distance of a start from every wall, shelf and pillar (m).
     pub clearance_m: f32,
 }
@@ -70,10 +59,7 @@ impl Default for TrialOptions {
     fn default() -> Self {
         TrialOptions {
             params: RelocalizationParams::default(),
-            turn_rate_rps: 0.6,
-            max_turns: 2,
-            budget_s: 30.0,
-            use_text: true,
+            turn: TurnOptions::default(),
             clearance_m: 0.4,
         }
     }
@@ -240,14 +226,15 @@ pub fn run_relocalization_trials_with(
     seed: u64,
     options: &TrialOptions,
 ) -> Result<Vec<RelocalizationTrial>, TrialError> {
-    if !(options.turn_rate_rps.is_finite() && options.turn_rate_rps > 0.0) {
-        return Err(TrialError::BadOption("turn_rate_rps"));
+    let t = &options.turn;
+    if !(t.turn_rate_rps.is_finite() && t.turn_rate_rps > 0.0) {
+        return Err(TrialError::BadOption("turn.turn_rate_rps"));
     }
-    if !(options.budget_s.is_finite() && options.budget_s > 0.0) {
-        return Err(TrialError::BadOption("budget_s"));
+    if !(t.budget_s.is_finite() && t.budget_s > 0.0) {
+        return Err(TrialError::BadOption("turn.budget_s"));
     }
-    if options.max_turns == 0 {
-        return Err(TrialError::BadOption("max_turns"));
+    if t.max_turns == 0 {
+        return Err(TrialError::BadOption("turn.max_turns"));
     }
     if !(options.clearance_m.is_finite() && options.clearance_m >= 0.0) {
         return Err(TrialError::BadOption("clearance_m"));
@@ -296,25 +283,6 @@ fn draw_start(
     Err(TrialError::NoStart { clearance_m })
 }
 
-/// Robot-frame hit points of one scan: finite ranges within the lidar's limits, through the
-/// sensor's mounting pose.
-fn scan_points(geometry: &ScanGeometry, readings: &[BeamReading]) -> Vec<[f32; 2]> {
-    readings
-        .iter()
-        .enumerate()
-        .filter_map(|(k, r)| match r {
-            BeamReading::Range(d)
-                if d.is_finite() && *d >= geometry.min_range && *d <= geometry.max_range =>
-            {
-                let a = geometry.angle_min + k as f32 * geometry.angle_increment;
-                let (s, c) = a.sin_cos();
-                Some(geometry.sensor_pose.transform_point([d * c, d * s]))
-            }
-            _ => None,
-        })
-        .collect()
-}
-
 fn one_trial(
     mut sim: Sim,
     grid: &DenseGrid,
@@ -323,94 +291,20 @@ fn one_trial(
     options: &TrialOptions,
     trial: usize,
 ) -> Result<RelocalizationTrial, TrialError> {
-    let geometry = sim.geometry();
-    let dt_us = sim.config().physics_dt_us.max(1);
-    let budget_us = (options.budget_s * 1e6) as i64;
-    let turn = 2.0 * PI;
-    // Time of one turn (with a margin for the acceleration), to decide whether another fits.
-    let turn_us = (f64::from(turn / options.turn_rate_rps) * 1e6 * 1.05) as i64;
-    let mut readings = vec![BeamReading::NoReturn; contextslam_sim::sensors::MAX_BEAMS];
-    let mut sightings = vec![TextSighting::default(); sim.config().camera_queue.max(1)];
-    let mut scans: Vec<ScanSample> = Vec::new();
-    let mut texts: Vec<TextSample> = Vec::new();
-    let mut odometry: Option<Pose2> = None;
-    let mut turned = 0.0f32;
-    let mut turns = 0u32;
-    let mut truth_at_scan = start;
-    let mut time_at_scan = 0i64;
-    let spin = VelocityCommand {
-        linear_mps: 0.0,
-        angular_rps: options.turn_rate_rps,
-    };
-    // A finite command is always taken; an error here would be a simulator bug, and the turn
-    // would then simply not happen (the trial fails, it does not stop the others).
-    let _ = sim.send_velocity(spin);
-    let max_steps = budget_us / dt_us + 1;
-    let mut declared: Option<(Relocalization, f64)> = None;
-    for _ in 0..max_steps {
-        sim.step();
-        if let Ok(Some(o)) = sim.poll_odometry() {
-            if let Some(prev) = odometry {
-                turned += wrap_angle(o.pose.theta - prev.theta).abs();
-            }
-            odometry = Some(o.pose);
-        }
-        let Some(odo) = odometry else { continue };
-        if let Ok(Some(header)) = sim.poll_scan(&mut readings) {
-            scans.push(ScanSample {
-                odometry: odo,
-                points: scan_points(&geometry, readings.get(..header.beams).unwrap_or(&[])),
-            });
-            truth_at_scan = sim.truth();
-            time_at_scan = sim.time().micros();
-        }
-        if let Ok(polled) = sim.poll_texts(&mut sightings) {
-            for s in sightings.iter().take(polled.written) {
-                texts.push(TextSample {
-                    odometry: odo,
-                    text: s.text.as_str().to_owned(),
-                    measurement: s.measurement,
-                });
-            }
-        }
-        let done_turns = (turned / turn) as u32;
-        if done_turns > turns && !scans.is_empty() {
-            turns = done_turns;
-            let used: &[TextSample] = if options.use_text { &texts } else { &[] };
-            let t0 = std::time::Instant::now();
-            let answer = relocalize(grid, landmarks, &scans, used, &options.params)
-                .map_err(|source| TrialError::Relocalization { trial, source })?;
-            let compute_ms = t0.elapsed().as_secs_f64() * 1e3;
-            let another_fits = sim.time().micros() + turn_us <= budget_us;
-            declared = Some((answer, compute_ms));
-            if answer.accepted || turns >= options.max_turns || !another_fits {
-                break;
-            }
-        }
-    }
-    let _ = sim.send_velocity(VelocityCommand::STOP);
-    let Some((answer, compute_ms)) = declared else {
-        // The budget ended before one turn: the last scans are used as they are.
-        let used: &[TextSample] = if options.use_text { &texts } else { &[] };
-        let t0 = std::time::Instant::now();
-        let answer = relocalize(grid, landmarks, &scans, used, &options.params)
-            .map_err(|source| TrialError::Relocalization { trial, source })?;
-        return Ok(judge(
-            start,
-            answer,
-            truth_at_scan,
-            time_at_scan,
-            t0.elapsed().as_secs_f64() * 1e3,
-            turns,
-        ));
+    let d = turn_and_relocalize(&mut sim, grid, landmarks, &options.params, &options.turn)
+        .map_err(|source| TrialError::Relocalization { trial, source })?;
+    let declared = d.answer.frame.compose(&d.odometry);
+    let answer = Relocalization {
+        pose: declared,
+        ..d.answer
     };
     Ok(judge(
         start,
         answer,
-        truth_at_scan,
-        time_at_scan,
-        compute_ms,
-        turns,
+        sim.truth(),
+        d.time_us,
+        d.compute_ms,
+        d.turns,
     ))
 }
 

@@ -11,6 +11,7 @@ use crate::search::catalogue::{
 use crate::search::context_map_svg::ContextMapPicture;
 use crate::search::host::SimHost;
 use crate::search::mission_loop::{AisleReport, MissionConfig, MissionError, TICK_US, run_mission};
+use crate::search::relocalization::{RelocalizationParams, TurnOptions, turn_and_relocalize};
 use crate::settings::Settings;
 use crate::sim_run::{SimRunError, load_sim_config, load_world};
 use crate::timestamp::Timestamp;
@@ -57,6 +58,9 @@ pub struct SearchOptions {
     pub change: Option<u64>,
     /// Change the store first by the world file's own `[[changes]]` (`--changed`).
     pub apply_changes: bool,
+    /// Put the robot here `[x, y, θ]` instead of at home, without telling it: it relocalizes
+    /// globally in the saved map (`--start`; needs `map`).
+    pub start: Option<[f32; 3]>,
 }
 
 impl Default for SearchOptions {
@@ -76,6 +80,7 @@ impl Default for SearchOptions {
             map: None,
             change: None,
             apply_changes: false,
+            start: None,
         }
     }
 }
@@ -123,6 +128,18 @@ pub enum SearchError {
     /// The saved map cannot be read or written.
     #[error("--map: {0}")]
     Map(#[from] MapFileError),
+    /// Global relocalization gave no pose clear enough to act on: the robot stays where it is.
+    #[error(
+        "--start: the robot could not tell where it is in the saved map after {turns} turns ({time_s:.1} s): {reason}"
+    )]
+    NotRelocalized {
+        /// Turns made.
+        turns: u32,
+        /// Time spent (s).
+        time_s: f64,
+        /// Why.
+        reason: String,
+    },
     /// The output directory cannot be created.
     #[error("cannot create the output directory `{}`: {source}", path.display())]
     OutDir {
@@ -263,6 +280,25 @@ pub struct SearchReport {
     pub visits_before: u32,
     /// What this visit made of the saved map (only with `--map`).
     pub revisit: Option<RevisitReport>,
+    /// Global relocalization at the start (only with `--start`).
+    pub relocalization: Option<RelocalizationReport>,
+}
+
+/// `report.json` → `relocalization`: how the robot found itself in the saved map.
+#[derive(Clone, Debug, Serialize)]
+pub struct RelocalizationReport {
+    /// Time from the start to the declared pose (s).
+    pub time_s: f64,
+    /// Turns in place.
+    pub turns: u32,
+    /// The declared pose `[x, y, θ]` (map frame).
+    pub pose: [f32; 3],
+    /// Its position error against the truth (m; the simulator's referee).
+    pub error_m: f32,
+    /// Its heading error (rad).
+    pub error_rad: f32,
+    /// Wall time of the method (ms).
+    pub compute_ms: f64,
 }
 
 /// `report.json` → `revisit`: what a second visit confirmed and contradicted.
@@ -423,13 +459,29 @@ pub fn run_search_with(
         .map(|t| (t.id, t.product.clone()))
         .collect();
     let query = Query::resolve(catalogue, &options.products, &tags)?;
-    let sim_config = load_sim_config(options.sim_config.as_deref())?;
+    let mut sim_config = load_sim_config(options.sim_config.as_deref())?;
+    if let Some([x, y, theta]) = options.start {
+        if options.map.is_none() {
+            return Err(SearchError::BadOption(
+                "--start puts the robot where it does not know it is: it needs --map to relocalize in"
+                    .into(),
+            ));
+        }
+        let clearance = world.obstacle_distance([x, y]);
+        if !world.in_bounds([x, y]) || clearance <= sim_config.robot.radius_m {
+            return Err(SearchError::BadOption(format!(
+                "--start {x},{y},{theta}: the robot (radius {} m) does not fit there: {clearance:.2} m from the nearest wall, shelf or pillar",
+                sim_config.robot.radius_m
+            )));
+        }
+        sim_config.start = Some(Pose2::new(x, y, theta));
+    }
     let judge_items: Vec<(String, Vec<String>)> = (0..query.len())
         .map(|i| (query.name(i).to_owned(), query.satisfying_products(i)))
         .collect();
     let judge = SearchJudge::new(&world, &judge_items, sim_config.robot.radius_m)?;
     let sim = Sim::new(&world, sim_config, options.world_seed)?;
-    let home = sim.truth();
+    let home = Pose2::new(world.home[0], world.home[1], world.home[2]);
     let mut host = SimHost::new(sim, world.clone(), judge);
     host.print_events = options.progress;
     host.lidar_dies_at_us = options.lidar_dies_at_s.map(|s| (s * 1e6) as i64);
@@ -440,6 +492,43 @@ pub fn run_search_with(
         config.prior = Some(std::sync::Arc::new(prior));
     }
     let visits_before = config.prior.as_ref().map_or(0, |p| p.visits);
+    let mut relocalization = None;
+    if let (Some(_), Some(prior)) = (options.start, config.prior.clone()) {
+        let grid = prior.finest_grid(&settings.slam)?;
+        let d = turn_and_relocalize(
+            &mut host,
+            &grid,
+            &prior.landmarks,
+            &RelocalizationParams::default(),
+            &TurnOptions::default(),
+        )
+        .map_err(|e| SearchError::NotRelocalized {
+            turns: 0,
+            time_s: host.sim.time().micros() as f64 * 1e-6,
+            reason: e.to_string(),
+        })?;
+        let pose = d.answer.frame.compose(&d.odometry);
+        if !d.answer.accepted {
+            return Err(SearchError::NotRelocalized {
+                turns: d.turns,
+                time_s: d.time_us as f64 * 1e-6,
+                reason: format!(
+                    "the best pose ({:.2}, {:.2}, {:.2}) scores {:.2}, the best other {:?}: no clear margin",
+                    pose.x, pose.y, pose.theta, d.answer.score, d.answer.runner_up
+                ),
+            });
+        }
+        let truth = host.sim.truth();
+        relocalization = Some(RelocalizationReport {
+            time_s: d.time_us as f64 * 1e-6,
+            turns: d.turns,
+            pose: [pose.x, pose.y, pose.theta],
+            error_m: (pose.x - truth.x).hypot(pose.y - truth.y),
+            error_rad: contextslam_core::geometry::wrap_angle(pose.theta - truth.theta).abs(),
+            compute_ms: d.compute_ms,
+        });
+        config.start = Some(pose);
+    }
     let max_ticks = (options.max_seconds * 1e6 / TICK_US as f64) as u64;
     let bar = if options.progress {
         let b = indicatif::ProgressBar::new(config.limits.mission_budget_us as u64 / 1_000_000);
@@ -556,6 +645,7 @@ pub fn run_search_with(
         final_command: outcome.last_command,
         final_speed_mps: host.sim.robot_state().v,
         visits_before,
+        relocalization,
         revisit: (visits_before > 0).then(|| {
             let l = outcome.visit.landmark_verdicts();
             let p = outcome.visit.product_verdicts();
