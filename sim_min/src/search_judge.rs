@@ -309,8 +309,10 @@ impl SearchJudge {
     }
 }
 
-/// Free distance in front of a face point along `normal`, to the next obstacle (m).
-fn free_depth(world: &World, c: [f32; 2], normal: f32) -> f32 {
+/// Free distance in front of a face point along `normal`, to the next obstacle (m): the depth
+/// of the aisle in front of a shelf face, marched in 5 cm steps (also what a world change
+/// keeps truthful, `world_change`).
+pub(crate) fn free_depth(world: &World, c: [f32; 2], normal: f32) -> f32 {
     let (s, co) = normal.sin_cos();
     let step = 0.05;
     let mut d = 0.1f32;

@@ -78,7 +78,7 @@
 use contextslam_core::rng::SlamRng;
 use serde::{Deserialize, Serialize};
 
-use crate::search_judge::{AisleRegion, MAX_AISLE_DEPTH_M};
+use crate::search_judge::{AisleRegion, free_depth};
 use crate::store_generator::{CATEGORIES, Category, FreeSpace, category, mm};
 use crate::world::{
     BOUNDS_TOLERANCE, Motion, Poster, ProductTag, Shelf, ShelfFace, Sign, TEXT_MAX_BYTES, World,
@@ -737,23 +737,6 @@ const FACES: [ShelfFace; 4] = [
     ShelfFace::Left,
     ShelfFace::Right,
 ];
-
-/// Free distance in front of a face point along `normal` to the next obstacle (m): the
-/// referee's aisle depth (`search_judge`), marched in 5 cm steps.
-fn free_depth(world: &World, c: [f32; 2], normal: f32) -> f32 {
-    let (s, co) = normal.sin_cos();
-    let step = 0.05;
-    let mut d = 0.1_f32;
-    // Bounded: at most MAX_AISLE_DEPTH_M / step iterations.
-    while d < MAX_AISLE_DEPTH_M {
-        let q = [c[0] + co * d, c[1] + s * d];
-        if world.obstacle_distance(q) < 0.02 || !world.in_bounds(q) {
-            return (d - step).max(0.1);
-        }
-        d += step;
-    }
-    MAX_AISLE_DEPTH_M
-}
 
 /// The corridor in front of a face, as the referee defines an aisle (`search_judge`): as long
 /// as the face, as deep as the free space in front of its centre.

@@ -28,7 +28,7 @@
 
 use crate::atomic_file::write_atomic;
 use crate::context_map_file::SavedMap;
-use crate::search::bench_search::{generated_list, run_parallel};
+use crate::search::bench_search::{generated_list, progress_bar, run_parallel};
 use crate::search::catalogue::Catalogue;
 use crate::search::search_command::{
     SearchError, SearchOptions, SearchReport, SearchRun, changed_world, run_search_with,
@@ -470,19 +470,11 @@ pub fn run_bench_revisit(
             .as_path(),
     )?;
     let stores: Vec<u64> = (0..options.stores as u64).collect();
-    let bar = if options.progress {
-        let b = indicatif::ProgressBar::new(stores.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} bench revisit [{bar:40}] {pos}/{len} stores (4 searches each) {elapsed_precise} (eta {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = progress_bar(
+        options.progress,
+        stores.len(),
+        "{spinner} bench revisit [{bar:40}] {pos}/{len} stores (4 searches each) {elapsed_precise} (eta {eta})",
+    );
     let results = run_parallel(&stores, options.threads, &bar, |k| {
         run_store(settings, options, *k, catalogue)
     });

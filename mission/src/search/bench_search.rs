@@ -331,19 +331,11 @@ pub fn run_bench_search(
             .as_path(),
     )?;
     let trials = trials(options);
-    let bar = if options.progress {
-        let b = indicatif::ProgressBar::new(trials.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} bench search [{bar:40}] {pos}/{len} trials {elapsed_precise} (eta {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = progress_bar(
+        options.progress,
+        trials.len(),
+        "{spinner} bench search [{bar:40}] {pos}/{len} trials {elapsed_precise} (eta {eta})",
+    );
     let results = run_parallel(&trials, options.threads, &bar, |trial| {
         run_trial(settings, trial, catalogue)
     });
@@ -388,6 +380,21 @@ pub fn run_bench_search(
         tables_markdown(&results).as_bytes(),
     )?;
     Ok(value)
+}
+
+/// A progress bar of `len` steps drawn with `template`, or a hidden one when `show` is false.
+#[must_use]
+pub fn progress_bar(show: bool, len: usize, template: &str) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    b
 }
 
 /// Runs `f` on every item with `threads` workers (each search also runs its filter on a thread
