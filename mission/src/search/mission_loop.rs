@@ -839,15 +839,24 @@ impl Loop<'_> {
         self.costmap = Some(costmap);
         self.field = field;
         let remaining = self.deliberation.remaining();
+        // Items whose products the saved map places in an aisle: that place, more specific
+        // than any sign, is where they are looked for; the signs lead to them again only once
+        // the place turns out wrong (forgotten, see `revisit`).
+        let placed = self
+            .tracker
+            .aisles()
+            .iter()
+            .fold(0u32, |m, a| m | self.remembered_interest(a, remaining));
         let mut candidates = Vec::new();
         for (index, aisle) in self.tracker.aisles().iter().enumerate() {
             let context = self.aisle_context(aisle);
-            let interest = aisle_interest(
+            let interest = (aisle_interest(
                 self.query.items(),
                 context.iter().map(String::as_str),
                 remaining,
                 self.config.phi_min,
-            ) | self.remembered_interest(aisle, remaining);
+            ) & !placed)
+                | self.remembered_interest(aisle, remaining);
             if interest == 0 {
                 continue;
             }

@@ -60,7 +60,8 @@ impl Default for RevisitParams {
             // The tag cameras' range (config/sim.toml: 1.5 m): a tag nearer than that, on
             // the side it was seen from, is in view.
             product_check_radius_m: 1.5,
-            product_check_s: 3.0,
+            // The tag cameras run at 5 Hz: a tag in view is seen within a frame or two.
+            product_check_s: 1.5,
         }
     }
 }
@@ -522,8 +523,8 @@ mod tests {
             },
         ];
         let mut m = VisitMemory::new(Some(&prior(vec![], products)), RevisitParams::default());
-        // Beside tag 1's place, on its side, 4 s, nothing seen: forgotten.
-        for _ in 0..40 {
+        // Beside tag 1's place, on its side, 2 s, nothing seen: forgotten.
+        for _ in 0..20 {
             m.record_tick(Pose2::new(2.0, 1.0, 0.0), 0.1, &[]);
         }
         // Tag 2 seen elsewhere: confirmed, and the map moves it.
