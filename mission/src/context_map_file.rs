@@ -46,9 +46,11 @@ pub const FORMAT_VERSION: u32 = 1;
 const HEADER: usize = 20;
 /// Checksum length (SHA-256).
 const CHECKSUM: usize = 32;
-/// The largest payload read (bytes): far above any store's map, below a foreign file's
-/// nonsense length that would make us allocate gigabytes.
-pub const MAX_PAYLOAD: u64 = 1 << 30;
+/// The largest payload read (bytes): 64 MiB, ten times a 100 × 100 m store mapped at 5 cm
+/// (≈ 5.5 MB of tiles over the pyramid). Decoded, a payload takes up to ≈ 18× its size in
+/// memory (an empty tile is 2 bytes in the file, 32 in memory), so this also bounds what a
+/// crafted file can make the reader allocate (≈ 1.2 GB).
+pub const MAX_PAYLOAD: u64 = 64 << 20;
 
 /// The finest grid level as one array (see [`SavedMap::finest_grid`]).
 #[derive(Clone, Debug, PartialEq)]
@@ -422,6 +424,9 @@ impl SavedMap {
             if !finite(&pr.position) {
                 return Err(bad(format!("products[{i}].position"), "not finite".into()));
             }
+            if pr.seen_from.is_some_and(|a| !a.is_finite()) {
+                return Err(bad(format!("products[{i}].seen_from"), "not finite".into()));
+            }
         }
         Ok(())
     }
@@ -668,6 +673,10 @@ mod tests {
             (
                 Box::new(|m| m.products[0].position[1] = f32::INFINITY),
                 "products[0].position",
+            ),
+            (
+                Box::new(|m| m.products[0].seen_from = Some(f32::NAN)),
+                "products[0].seen_from",
             ),
         ];
         for (edit, field) in cases {

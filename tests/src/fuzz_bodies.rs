@@ -31,11 +31,15 @@ use contextslam_core::leg_detector::{
     Person, UNCLASSIFIED_WEIGHT,
 };
 use contextslam_core::occupancy_grid::GridError;
+use contextslam_core::tile_arena::TILE_CELLS;
 use contextslam_core::{
     BeamReading, ContextSlam, FilterBuffers, LaserScan, Outcome, Pose2, ScanGeometry, SlamConfig,
     SlamError, Timestamp,
 };
 use contextslam_mission::carmen::{CarmenError, CarmenReader, LaserRecord, Record};
+use contextslam_mission::context_map_file::{
+    FORMAT_VERSION, MAGIC, MAX_PAYLOAD, MapFileError, SavedMap,
+};
 use contextslam_mission::filter_memory::FilterMemory;
 use contextslam_mission::log_replay::{self, MAX_BEAMS, ReplayError};
 use contextslam_mission::relations::parse_relations;
@@ -46,19 +50,21 @@ use contextslam_sim::sim::SimConfig;
 use contextslam_sim::sim_config_file::SimConfigError;
 use contextslam_sim::world::World;
 use contextslam_sim::world_file::WorldError;
+use sha2::{Digest, Sha256};
 
 /// A fuzz body: decodes the bytes, runs the code under test, panics on a broken invariant.
 pub type Body = fn(&[u8]);
 
 /// Every target, by name: the fuzz target of that name and the corpus folder
 /// `fuzz/corpus/<name>/` replay this body.
-pub const TARGETS: [(&str, Body); 10] = [
+pub const TARGETS: [(&str, Body); 11] = [
     ("carmen_reader", carmen_reader),
     ("world_file", world_file),
     ("relations", relations),
     ("tum", tum),
     ("settings", settings),
     ("sim_config", sim_config),
+    ("map_file", map_file),
     ("filter_update", filter_update),
     ("leg_detector", leg_detector),
     ("deliberation", deliberation),
@@ -623,6 +629,270 @@ pub fn sim_config(data: &[u8]) {
             if let Some(l) = line {
                 assert!((1..=toml_lines(&text)).contains(&l), "line {l}: {e}");
             }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// map_file
+// ---------------------------------------------------------------------------------------------
+
+/// The path the `map_file` body names its input by; every error must start with it.
+const MAP_PATH: &str = "fuzz-map.cslam";
+/// Header length of a `.cslam` file (magic, version, payload length), from its format table.
+const MAP_HEADER: usize = 20;
+/// Checksum length of a `.cslam` file (SHA-256), from its format table.
+const MAP_CHECKSUM: usize = 32;
+
+/// The committed configuration's hash, computed once (a TOML write and a SHA-256 per call
+/// would dominate the body).
+fn committed_hash() -> &'static str {
+    static HASH: OnceLock<String> = OnceLock::new();
+    HASH.get_or_init(|| committed_settings().hash())
+}
+
+/// A `.cslam` file around `payload`, built from the module doc's table (magic, version 1,
+/// length, payload, SHA-256 of everything before), independently of `SavedMap::to_bytes`.
+pub fn map_frame(payload: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(MAP_HEADER + payload.len() + MAP_CHECKSUM);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(payload);
+    let digest = Sha256::digest(&out);
+    out.extend_from_slice(&digest);
+    out
+}
+
+/// What the frame of a file (everything but the payload's content) says, by the format table:
+/// the first documented layer it breaks, or `None` when the frame is sound.
+#[derive(Debug, PartialEq)]
+enum FrameFault {
+    NotAMap,
+    Truncated { expected: u64, actual: u64 },
+    Version(u32),
+    TooLong(u64),
+    Trailing(u64),
+    Checksum,
+}
+
+fn frame_fault(data: &[u8]) -> Option<FrameFault> {
+    if data.get(..MAGIC.len()) != Some(&MAGIC[..]) {
+        return Some(FrameFault::NotAMap);
+    }
+    let actual = data.len() as u64;
+    let Some(header) = data.get(..MAP_HEADER) else {
+        return Some(FrameFault::Truncated {
+            expected: MAP_HEADER as u64,
+            actual,
+        });
+    };
+    let version = u32::from_le_bytes([header[8], header[9], header[10], header[11]]);
+    if version != FORMAT_VERSION {
+        return Some(FrameFault::Version(version));
+    }
+    let mut n = [0u8; 8];
+    n.copy_from_slice(&header[12..20]);
+    let n = u64::from_le_bytes(n);
+    if n > MAX_PAYLOAD {
+        return Some(FrameFault::TooLong(n));
+    }
+    let expected = (MAP_HEADER + MAP_CHECKSUM) as u64 + n;
+    if actual < expected {
+        return Some(FrameFault::Truncated { expected, actual });
+    }
+    if actual > expected {
+        return Some(FrameFault::Trailing(actual - expected));
+    }
+    let end = MAP_HEADER + n as usize;
+    (Sha256::digest(&data[..end]).as_slice() != &data[end..]).then_some(FrameFault::Checksum)
+}
+
+/// The fields `SavedMap::validate` may name (a top-level field, or an element of a list).
+fn is_map_field(field: &str) -> bool {
+    ["resolution_m", "center", "home"].contains(&field)
+        || ["tiles[", "landmarks[", "aisles[", "products["]
+            .iter()
+            .any(|p| field.starts_with(p))
+}
+
+/// The checks of one `from_bytes` result. `fault` is what the frame oracle expects (`None`:
+/// the frame is sound, so only the payload can be refused).
+fn check_map_result(result: &Result<SavedMap, MapFileError>, fault: Option<&FrameFault>) {
+    let prefix = format!("{MAP_PATH}: ");
+    match (result, fault) {
+        (Ok(map), None) => check_accepted_map(map),
+        (Ok(map), Some(f)) => panic!("a file with the frame fault {f:?} was accepted: {map:?}"),
+        (Err(e), _) => {
+            let msg = e.to_string();
+            assert!(
+                msg.starts_with(&prefix),
+                "the error does not name the file: {msg}"
+            );
+            match (e, fault) {
+                (MapFileError::NotAMap { .. }, Some(FrameFault::NotAMap))
+                | (MapFileError::Checksum { .. }, Some(FrameFault::Checksum)) => {}
+                (
+                    MapFileError::Truncated {
+                        expected, actual, ..
+                    },
+                    Some(FrameFault::Truncated {
+                        expected: e2,
+                        actual: a2,
+                    }),
+                ) => assert_eq!((expected, actual), (e2, a2), "{msg}"),
+                (MapFileError::Version { found, .. }, Some(FrameFault::Version(v))) => {
+                    assert_eq!(found, v, "{msg}");
+                }
+                (MapFileError::TrailingBytes { extra, .. }, Some(FrameFault::Trailing(x))) => {
+                    assert_eq!(extra, x, "{msg}");
+                }
+                (MapFileError::Invalid { field, .. }, Some(FrameFault::TooLong(_))) => {
+                    assert_eq!(field, "payload length", "{msg}");
+                }
+                (MapFileError::Decode { message, .. }, None) => {
+                    assert!(!message.is_empty(), "{msg}");
+                }
+                (MapFileError::Invalid { field, problem, .. }, None) => {
+                    assert!(is_map_field(field) && !problem.is_empty(), "{msg}");
+                }
+                (other, f) => panic!("the frame oracle says {f:?}, from_bytes says {other:?}"),
+            }
+        }
+    }
+}
+
+/// What an accepted map must be: valid, finite, and stable under a save–load–save.
+fn check_accepted_map(map: &SavedMap) {
+    let path = Path::new(MAP_PATH);
+    assert!(map.validate(path).is_ok(), "an accepted map is invalid");
+    // The module promises the filter finite numbers; every f32 of the file, one list.
+    let mut numbers: Vec<(String, f32)> = vec![("resolution_m".into(), map.resolution_m)];
+    numbers.extend(map.center.iter().map(|&v| ("center".into(), v)));
+    numbers.extend(map.home.iter().map(|&v| ("home".into(), v)));
+    for (i, l) in map.landmarks.iter().enumerate() {
+        let name = format!("landmarks[{i}]");
+        numbers.extend(l.mean.iter().chain(&l.cov).map(|&v| (name.clone(), v)));
+        numbers.extend(l.seen_from.map(|v| (format!("{name}.seen_from"), v)));
+        assert!(!l.text.is_empty() && l.observations > 0, "{name}: {l:?}");
+        // Positive-definite: the diagonal and the determinant positive.
+        let [xx, xy, yy] = l.cov;
+        assert!(
+            xx > 0.0 && yy > 0.0 && xx * yy - xy * xy > 0.0,
+            "{name}: {l:?}"
+        );
+    }
+    for (i, a) in map.aisles.iter().enumerate() {
+        let v = a
+            .axis
+            .iter()
+            .chain(&a.entrances)
+            .flatten()
+            .chain([&a.width_m]);
+        numbers.extend(v.map(|&v| (format!("aisles[{i}]"), v)));
+    }
+    for (i, p) in map.products.iter().enumerate() {
+        numbers.extend(
+            p.position
+                .iter()
+                .map(|&v| (format!("products[{i}].position"), v)),
+        );
+        numbers.extend(p.seen_from.map(|v| (format!("products[{i}].seen_from"), v)));
+    }
+    for (field, v) in &numbers {
+        assert!(v.is_finite(), "an accepted map holds {v} in `{field}`");
+    }
+    let mut indices = std::collections::BTreeSet::new();
+    for t in &map.tiles {
+        assert_eq!(t.cells.len(), TILE_CELLS, "tile {}", t.index);
+        assert!(indices.insert(t.index), "tile {} twice", t.index);
+    }
+    assert_eq!(
+        map.core_tiles().count(),
+        map.tiles.len(),
+        "a validated tile does not reach the filter"
+    );
+
+    // Save, load, save: equal, then byte-identical (the module doc's promise).
+    let bytes = map.to_bytes().expect("an accepted map encodes");
+    let again = SavedMap::from_bytes(&bytes, path)
+        .unwrap_or_else(|e| panic!("a re-encoded map does not read back: {e}"));
+    assert_eq!(&again, map, "the map changed in a save-load round trip");
+    assert_eq!(
+        again.to_bytes().expect("it encodes"),
+        bytes,
+        "save-load-save is not byte-identical"
+    );
+
+    // Against the committed configuration: another hash is refused naming both; with the same
+    // hash, the map is taken exactly when the pyramid can be laid out on its centre and every
+    // tile lies inside it.
+    let slam = &committed_settings().slam;
+    let hash = committed_hash();
+    let verdict = map.check_config(slam, hash, path);
+    if map.config_hash != hash {
+        match verdict {
+            Err(MapFileError::ConfigMismatch {
+                found, expected, ..
+            }) => assert_eq!(
+                (found.as_str(), expected.as_str()),
+                (map.config_hash.as_str(), hash)
+            ),
+            other => panic!("another configuration's map gave {other:?}"),
+        }
+        return;
+    }
+    match (slam.pyramid(map.center), verdict) {
+        (Err(_), Err(MapFileError::Invalid { field, .. })) => assert_eq!(field, "center"),
+        (Ok(pyramid), verdict) => {
+            let count = pyramid.tile_count();
+            let first_out = map.tiles.iter().position(|t| t.index as usize >= count);
+            match (first_out, verdict) {
+                (None, Ok(())) => {}
+                (Some(i), Err(MapFileError::Invalid { field, .. })) => {
+                    assert_eq!(field, format!("tiles[{i}].index"));
+                }
+                (out, v) => panic!("first tile outside the pyramid {out:?}, check_config {v:?}"),
+            }
+        }
+        (p, v) => panic!("pyramid {p:?}, check_config {v:?}"),
+    }
+}
+
+/// The saved context map reader (`SavedMap::from_bytes`, which `SavedMap::load` calls), and
+/// the checks a map then meets before the filter takes it (`check_config`, `core_tiles`).
+///
+/// The SHA-256 refuses almost every mutated file before the decoder sees it, so the bytes are
+/// read three ways: as a whole file; as a payload behind a correct frame (header and checksum
+/// built here); and, when they start like a file, the part where a file's payload lies,
+/// re-framed — so mutations of a valid file reach the postcard decoder and `validate`.
+///
+/// Invariants: no panic; a whole file is refused for the first layer of the format it breaks
+/// (not a map, too short for a header, another version, a payload length over `MAX_PAYLOAD`,
+/// truncated, trailing bytes, checksum), with the numbers of that file; behind a sound frame
+/// only `Decode` or `Invalid` (naming a field of the map) is possible; every error starts with
+/// the path. An accepted map passes `validate`, holds only finite numbers, SPD covariances,
+/// full tiles with distinct indices that all reach the filter, reads back equal after a save
+/// and saves again byte for byte; against the committed configuration it is refused for another
+/// hash (naming both) and otherwise exactly when a tile lies outside the pyramid.
+pub fn map_file(data: &[u8]) {
+    let path = Path::new(MAP_PATH);
+    let fault = frame_fault(data);
+    check_map_result(&SavedMap::from_bytes(data, path), fault.as_ref());
+
+    let framed = map_frame(data);
+    check_map_result(&SavedMap::from_bytes(&framed, path), None);
+
+    if data.starts_with(&MAGIC) && data.len() >= MAP_HEADER + MAP_CHECKSUM {
+        let inner = &data[MAP_HEADER..data.len() - MAP_CHECKSUM];
+        let reframed = map_frame(inner);
+        check_map_result(&SavedMap::from_bytes(&reframed, path), None);
+        // A sound file is its own re-framing.
+        if fault.is_none() {
+            assert_eq!(
+                reframed, data,
+                "a sound file differs from its payload re-framed"
+            );
         }
     }
 }

@@ -515,6 +515,9 @@ pub fn run_mission<H: RobotHost>(
                         });
                     }
                 }
+                for r in revisions.iter().filter(|r| r.inflate.is_none()) {
+                    lp.forget_products_under(&r.text, r.near);
+                }
                 if !revisions.is_empty() {
                     lp.worker.revise_landmarks(revisions)?;
                 }
@@ -1013,6 +1016,39 @@ impl Loop<'_> {
             return (near, f32::INFINITY);
         }
         if c0 <= c1 { (e[0], c0) } else { (e[1], c1) }
+    }
+
+    /// A string removed from the sign at `at`: the products it named (Eq. 1) that the map
+    /// places in the aisle under that sign (Eq. 20) are not to be trusted there any more — a
+    /// sign swap or a repaint moves a category's products with it.
+    fn forget_products_under(&mut self, text: &str, at: [f32; 2]) {
+        let named = aisle_interest(
+            self.query.items(),
+            core::iter::once(text),
+            u32::MAX,
+            self.config.phi_min,
+        );
+        if named == 0 {
+            return;
+        }
+        let reach = self.config.aisles.min_width_m * 0.5;
+        let aisles: Vec<Aisle> = self
+            .tracker
+            .aisles()
+            .iter()
+            .filter(|a| a.distance_to(at) < reach)
+            .copied()
+            .collect();
+        let query = self.query;
+        self.memory.forget_products(|tag, p| {
+            aisles
+                .iter()
+                .any(|a| a.distance_to(p) < REMEMBERED_TAG_MARGIN_M)
+                && query
+                    .items_satisfied_by_tag(tag)
+                    .into_iter()
+                    .any(|i| named & (1u32 << i) != 0)
+        });
     }
 
     /// Where the saved map places products of `remaining` items in `aisle`.

@@ -15,8 +15,10 @@
 //!
 //! **Products whose remembered place turns out wrong** are forgotten: the robot was near the
 //! tag's remembered position, on the side it was seen from, for
-//! [`RevisitParams::product_check_s`] without the tag camera seeing it there. The item is then
-//! searched for as on a first visit.
+//! [`RevisitParams::product_check_s`] without the tag camera seeing it there; or a sign over
+//! its aisle that named it was removed (the mission loop decides which aisle and which products
+//! a removed string named, [`VisitMemory::forget_products`]). The item is then searched for as
+//! on a first visit.
 //!
 //! What this cannot see: a sign removed with nothing read at its place (no evidence either
 //! way, so its strings stay), and clutter whose strings are read from much farther than the
@@ -289,6 +291,19 @@ impl VisitMemory {
                 }
             }
         }
+    }
+
+    /// Forgets every remembered product for which `suspect(tag, position)` holds (a sign over
+    /// its aisle no longer names it); returns how many.
+    pub fn forget_products(&mut self, mut suspect: impl FnMut(u32, [f32; 2]) -> bool) -> usize {
+        let mut n = 0;
+        for c in &mut self.products {
+            if c.verdict == ProductVerdict::Remembered && suspect(c.saved.tag, c.saved.position) {
+                c.verdict = ProductVerdict::Forgotten;
+                n += 1;
+            }
+        }
+        n
     }
 
     /// The products the map still places (remembered or confirmed), with where.
