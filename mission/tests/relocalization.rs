@@ -14,6 +14,9 @@
 //! - bad input is refused with typed errors, never a panic (a property test over random input);
 //! - the same input gives bit-identical output.
 
+// The trials run the simulator: a robot build (`--no-default-features`) has none.
+#![cfg(feature = "sim")]
+
 use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::geometry::Pose2;
 use contextslam_mission::context_map_file::{DenseGrid, SavedLandmark, SavedMap};
