@@ -845,13 +845,15 @@ impl Loop<'_> {
         // Items whose products the saved map places in an aisle: that place, more specific
         // than any sign, is where they are looked for; the signs lead to them again only once
         // the place turns out wrong (forgotten, see `revisit`).
-        let placed = self
+        let remembered: Vec<u32> = self
             .tracker
             .aisles()
             .iter()
-            .fold(0u32, |m, a| m | self.remembered_interest(a, remaining));
+            .map(|a| self.remembered_interest(a, remaining))
+            .collect();
+        let placed = remembered.iter().fold(0u32, |m, r| m | r);
         let mut candidates = Vec::new();
-        for (index, aisle) in self.tracker.aisles().iter().enumerate() {
+        for ((index, aisle), here) in self.tracker.aisles().iter().enumerate().zip(&remembered) {
             let context = self.aisle_context(aisle);
             let interest = (aisle_interest(
                 self.query.items(),
@@ -859,7 +861,7 @@ impl Loop<'_> {
                 remaining,
                 self.config.phi_min,
             ) & !placed)
-                | self.remembered_interest(aisle, remaining);
+                | here;
             if interest == 0 {
                 continue;
             }
