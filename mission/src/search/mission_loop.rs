@@ -698,13 +698,7 @@ pub fn run_mission_recorded<H: RobotHost>(
             events.push(ev);
         }
         events.push(Event::Tick { now });
-        let mut commands = Vec::new();
-        for ev in events {
-            let step = lp.deliberation.step(ev);
-            if let Some(c) = step.command {
-                commands.push(c);
-            }
-        }
+        let commands = deliberate(&mut lp.deliberation, events);
         drop(candidates);
         for c in commands {
             lp.begin(c, now, pose);
@@ -1753,5 +1747,105 @@ fn pure_pursuit(pose: Pose2, path: &[[f32; 2]]) -> Twist {
     Twist {
         linear_mps,
         angular_rps,
+    }
+}
+
+/// Steps the deliberation through one tick's events, in order; returns the commands issued.
+///
+/// A goal report (reached, failed) is about the goal of the command being executed when the
+/// tick began. Once an earlier event of the same tick has issued a new command (the last
+/// product found: go home), the report no longer refers to the command in flight, and the
+/// deliberation, which cannot tell one goal from the next, would take it for the new goal's:
+/// in generated store 1069 the traverse goal reached in the tick the last product was found
+/// ended the mission "home" in the aisle, 4.4 m from home. Such a report is dropped; the
+/// new command's goal is checked from the next tick.
+fn deliberate(deliberation: &mut Deliberation, events: Vec<Event<'_>>) -> Vec<Command> {
+    let mut commands = Vec::new();
+    for ev in events {
+        if !commands.is_empty()
+            && matches!(ev, Event::GoalReached { .. } | Event::GoalFailed { .. })
+        {
+            continue;
+        }
+        if let Some(c) = deliberation.step(ev).command {
+            commands.push(c);
+        }
+    }
+    commands
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: i64 = 1_000_000;
+
+    /// A machine searching aisle 0 for the last of its one item.
+    fn searching_last_item() -> Deliberation {
+        let mut d = Deliberation::new(DeliberationLimits::default(), 1, Timestamp(0)).unwrap();
+        let aisles = [AisleCandidate {
+            aisle: 0,
+            interest: 1,
+            travel_time_s: 5.0,
+        }];
+        let found = deliberate(
+            &mut d,
+            vec![Event::Aisles {
+                now: Timestamp(S),
+                candidates: &aisles,
+            }],
+        );
+        assert_eq!(found, vec![Command::GoToAisleEntrance { aisle: 0 }]);
+        let entered = deliberate(
+            &mut d,
+            vec![Event::GoalReached {
+                now: Timestamp(2 * S),
+            }],
+        );
+        assert_eq!(entered, vec![Command::TraverseAisle { aisle: 0 }]);
+        assert_eq!(d.state(), State::SearchAisle { aisle: 0 });
+        d
+    }
+
+    #[test]
+    fn the_old_goal_reached_in_the_tick_the_last_product_is_found_is_not_home() {
+        let mut d = searching_last_item();
+        let now = Timestamp(3 * S);
+        // The tick's events in the loop's order: the product, then the traverse goal reached.
+        let issued = deliberate(
+            &mut d,
+            vec![
+                Event::ProductFound { now, item: 0 },
+                Event::GoalReached { now },
+                Event::Tick { now },
+            ],
+        );
+        assert_eq!(issued, vec![Command::GoHome]);
+        assert_eq!(d.state(), State::FinishSearch, "home declared in the aisle");
+        // Home is reached later, for real.
+        let later = Timestamp(20 * S);
+        assert_eq!(
+            deliberate(&mut d, vec![Event::GoalReached { now: later }]),
+            vec![Command::Stop]
+        );
+        assert!(matches!(
+            d.state(),
+            State::Done {
+                returned_home: true,
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn a_goal_report_with_no_new_command_before_it_is_taken() {
+        let mut d = searching_last_item();
+        let now = Timestamp(3 * S);
+        // The far end reached with the item unfound: the aisle is traversed again.
+        let issued = deliberate(
+            &mut d,
+            vec![Event::GoalReached { now }, Event::Tick { now }],
+        );
+        assert_eq!(issued, vec![Command::TraverseAisle { aisle: 0 }]);
     }
 }
