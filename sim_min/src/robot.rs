@@ -370,6 +370,28 @@ impl OdometryDelta {
         }
     }
 
+    /// What wheel encoders measure of the motion from `a` to `b`: the turn, and the distance
+    /// driven along the mean heading (`a.theta` plus half the turn: the chord of a
+    /// differential drive's arc); `rot1 = rot2 =` half the turn. A sideways displacement is
+    /// not measured (wheels do not turn for it).
+    ///
+    /// The odometer uses this, not [`OdometryDelta::between`]: a step of a robot turning
+    /// almost in place moves it by a micrometre or less, the size of an `f32` rounding step at
+    /// 10 m from the origin, and the bearing `between` takes of such a step is noise anywhere
+    /// in ±90°. Its rotation noise, `α1·rot1²`, then made a 20–30° heading error in one 20 ms
+    /// interval (generated store 1058, turning at an aisle's end), which no scan matcher
+    /// window is meant to absorb.
+    #[must_use]
+    pub fn measured(a: &Pose2, b: &Pose2) -> OdometryDelta {
+        let turn = wrap_angle(b.theta - a.theta);
+        let (sn, cs) = (a.theta + 0.5 * turn).sin_cos();
+        OdometryDelta {
+            rot1: 0.5 * turn,
+            trans: (b.x - a.x) * cs + (b.y - a.y) * sn,
+            rot2: 0.5 * turn,
+        }
+    }
+
     /// Applies the motion to `a`.
     #[must_use]
     pub fn apply(&self, a: &Pose2) -> Pose2 {
@@ -423,7 +445,7 @@ impl Odometer {
     /// `reported_fraction` scales the translation and rotation reported (1.0 normally; below
     /// 1 for a slipping wheel that under-reports).
     pub fn update(&mut self, truth: Pose2, reported_fraction: f32) -> Pose2 {
-        let mut d = OdometryDelta::between(&self.last_truth, &truth);
+        let mut d = OdometryDelta::measured(&self.last_truth, &truth);
         self.last_truth = truth;
         let f = if reported_fraction.is_finite() {
             reported_fraction.clamp(0.0, 1.0)
@@ -580,17 +602,15 @@ mod tests {
             alpha4: 0.02,
         };
         let start = Pose2::new(0.0, 0.0, 0.0);
-        let truth = Pose2::new(0.5, 0.2, 0.6);
-        let d = OdometryDelta::between(&start, &truth);
+        // An arc: 0.5 m along the mean heading 0.3 rad, turning 0.6 rad.
+        let truth = Pose2::new(0.5 * 0.3f32.cos(), 0.5 * 0.3f32.sin(), 0.6);
+        let d = OdometryDelta::measured(&start, &truth);
+        assert!((d.trans - 0.5).abs() < 1e-6 && (d.rot1 - 0.3).abs() < 1e-6);
         let n = 40_000;
         let mut sums = [[0.0f64; 2]; 3];
-        let mut odo = Odometer::new(noise, start, 11);
+        let mut rng = SlamRng::from_seed(11);
         for _ in 0..n {
-            // Reset so each sample is one motion start → truth.
-            odo.last_truth = start;
-            odo.pose = start;
-            let p = odo.update(truth, 1.0);
-            let e = OdometryDelta::between(&start, &p);
+            let e = d.sample_noisy(&noise, &mut rng);
             let err = [e.rot1 - d.rot1, e.trans - d.trans, e.rot2 - d.rot2];
             for k in 0..3 {
                 let v = f64::from(err[k]);
@@ -620,6 +640,64 @@ mod tests {
                 expect[k]
             );
         }
+    }
+
+    #[test]
+    fn measured_motion_of_an_arc_reproduces_it_and_ignores_sideways_steps() {
+        let a = Pose2::new(1.0, 2.0, 0.3);
+        for (trans, turn) in [(0.4f32, 0.5f32), (-0.2, 0.1), (0.0, -0.7), (0.3, 0.0)] {
+            let th = a.theta + 0.5 * turn;
+            let b = Pose2::new(
+                a.x + trans * th.cos(),
+                a.y + trans * th.sin(),
+                a.theta + turn,
+            );
+            let d = OdometryDelta::measured(&a, &b);
+            assert!((d.trans - trans).abs() < 1e-5 && (d.rot1 + d.rot2 - turn).abs() < 1e-5);
+            let c = d.apply(&a);
+            assert!((c.x - b.x).abs() < 1e-5 && (c.y - b.y).abs() < 1e-5);
+            assert!(wrap_angle(c.theta - b.theta).abs() < 1e-5);
+        }
+        // Pushed sideways: the wheels measure nothing.
+        let side = Pose2::new(
+            a.x - 0.1 * a.theta.sin(),
+            a.y + 0.1 * a.theta.cos(),
+            a.theta,
+        );
+        let d = OdometryDelta::measured(&a, &side);
+        assert!(d.trans.abs() < 1e-6 && d.rot1 == 0.0 && d.rot2 == 0.0);
+    }
+
+    /// Turning in place 10 m from the origin, where the body's centre moves by `f32` rounding
+    /// steps only: the heading error stays what the α-model gives for the turn. The bearing of
+    /// such a step, taken as the motion's direction, made 20–30° errors in single intervals.
+    #[test]
+    fn turning_in_place_far_from_the_origin_adds_only_rotation_noise() {
+        let noise = OdometryNoise::default();
+        let start = Pose2::new(9.7, 4.5, -2.4);
+        let mut odo = Odometer::new(noise, start, 5);
+        let mut truth = start;
+        let mut rng = SlamRng::from_seed(9);
+        let (steps, turn) = (500usize, 0.02f32);
+        for _ in 0..steps {
+            // A centre that jitters by about one ulp, as a refused sub-step or a decelerating
+            // wheel leaves it.
+            let jitter = 1e-6 * rng.normal(0.0, 1.0);
+            truth = Pose2::new(truth.x + jitter, truth.y - jitter, truth.theta + turn);
+            odo.update(truth, 1.0);
+        }
+        let err = wrap_angle(odo.pose().theta - truth.theta).abs();
+        // rot1 = rot2 = turn / 2 per interval: variance α1 · turn² / 2 per interval.
+        let sd = (steps as f32 * noise.alpha1 * turn * turn * 0.5).sqrt();
+        assert!(
+            err < 4.0 * sd,
+            "heading error {err} rad, α-model sd {sd} rad"
+        );
+        // The centre: the translation noise of turning, α4 · (rot1² + rot2²) per interval.
+        let sd_xy = (steps as f32 * noise.alpha4 * turn * turn * 0.5).sqrt();
+        let p = odo.pose();
+        let moved = (p.x - truth.x).hypot(p.y - truth.y);
+        assert!(moved < 4.0 * sd_xy, "{moved} m, α-model sd {sd_xy} m");
     }
 
     #[test]
