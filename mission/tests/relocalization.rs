@@ -569,9 +569,19 @@ fn the_same_input_gives_bit_identical_output() {
     assert_eq!(bits(&r1), bits(&r2));
 }
 
-/// The product's path, closed loop: the robot is put in the middle of an aisle without being
-/// told; `search --map --start` turns, relocalizes in the saved map, then finds its list and
-/// goes home. A start inside a shelf is refused before anything moves.
+/// The product's path, closed loop: the robot is put in an aisle without being told;
+/// `search --map --start` turns, relocalizes in the saved map, then finds its list and goes
+/// home. A start inside a shelf is refused before anything moves.
+///
+/// The start is 1.2 m from the aisle's middle, facing its back. Inside an aisle of this
+/// store the pose turned by half a turn about the aisle's own centre sees the same shelves
+/// and the same strings at mirrored places (the aisle's three signs name the same two
+/// categories), so only what the lidar and camera see past the aisle's ends separates the
+/// two; at the aisle's exact middle (5.8, 5.0, 2.0), the start used until the simulator's
+/// odometry stopped taking the bearing of micrometre steps (`sim_min/src/robot.rs`,
+/// `OdometryDelta::measured`), that margin is 1.4–1.5 against the 2.0 required, for every
+/// world seed 1–6, and the search refuses to move. The rate over random starts is
+/// `bench revisit`'s figure (README), not this test's.
 #[test]
 fn a_search_from_an_unknown_start_relocalizes_and_finds_the_list() {
     let f = fixture();
@@ -586,7 +596,7 @@ fn a_search_from_an_unknown_start_relocalizes_and_finds_the_list() {
         world: world.clone(),
         products: vec!["rice".into(), "tea".into()],
         map: Some(path.clone()),
-        start: Some([5.8, 5.0, 2.0]),
+        start: Some([5.8, 6.2, -1.0]),
         world_seed: 3,
         ..SearchOptions::default()
     };
