@@ -19,6 +19,10 @@
 //! - stale landmarks = landmarks of the changed visit's updated map whose string is on no text
 //!   of the changed store within [`STALE_TOLERANCE_M`]; counted in all, and among those whose
 //!   place the visit looked at (the visit that should remove them; goal 0);
+//! - valid landmarks lost = landmarks of the first visit's map that a text of the store
+//!   explains (same string within [`STALE_TOLERANCE_M`]) and that the unchanged visit's
+//!   updated map no longer holds (no landmark of that string within the tolerance): what the
+//!   change test removes wrongly, the price of the stale figure (no goal; 0 is right);
 //! - global relocalization: in `sim_min/worlds/identical-aisles.toml` (four identical aisles,
 //!   symmetric under a half-turn; signs of different categories), mapped by a blind search of
 //!   every category on its signs, then seeded random starts where the robot turns in place and
@@ -225,8 +229,12 @@ pub struct StoreResult {
     pub stale_left_looked_at: usize,
     /// Landmarks in that map.
     pub landmarks: usize,
+    /// Landmarks of the first visit's map that a text of the store explains.
+    pub first_valid: usize,
     /// The stale ones: (string, position).
     pub stale: Vec<(String, [f32; 2])>,
+    /// Valid landmarks of the first visit's map that the unchanged visit's map lost.
+    pub unchanged_lost: Vec<(String, [f32; 2])>,
     /// Why a search could not run.
     pub error: Option<String>,
 }
@@ -254,6 +262,10 @@ pub struct RevisitFigures {
     pub stale_left: usize,
     /// … at places the visit looked at.
     pub stale_left_looked_at: usize,
+    /// Valid landmarks lost by the unchanged visits, all stores.
+    pub unchanged_lost: usize,
+    /// … of the valid landmarks in the first visits' maps.
+    pub unchanged_valid: usize,
     /// Collisions over every search.
     pub collisions: u64,
     /// Searches that did not end back home.
@@ -334,10 +346,46 @@ pub fn figures(results: &[StoreResult]) -> RevisitFigures {
         changed_blind_found: found_fraction(full.iter().filter_map(|r| r.changed_blind.as_ref())),
         stale_left: full.iter().map(|r| r.stale_left).sum(),
         stale_left_looked_at: full.iter().map(|r| r.stale_left_looked_at).sum(),
+        unchanged_lost: full.iter().map(|r| r.unchanged_lost.len()).sum(),
+        unchanged_valid: full.iter().map(|r| r.first_valid).sum(),
         collisions: every.iter().map(|v| v.collisions).sum(),
         not_home: every.iter().filter(|v| !v.returned_home).count(),
         relocalization: None,
     }
+}
+
+/// True when a text of `world` explains a landmark of `text` at `at`.
+fn explained(targets: &[contextslam_sim::sensors::TextTarget], text: &str, at: [f32; 2]) -> bool {
+    targets.iter().any(|t| {
+        t.text == text && (t.position[0] - at[0]).hypot(t.position[1] - at[1]) <= STALE_TOLERANCE_M
+    })
+}
+
+/// The landmarks of `before` that a text of `world` explains, and of those the ones `after`
+/// no longer holds (no landmark of the string within [`STALE_TOLERANCE_M`]).
+#[must_use]
+pub fn lost_landmarks(
+    before: &SavedMap,
+    after: &SavedMap,
+    world: &contextslam_sim::world::World,
+) -> (usize, Vec<(String, [f32; 2])>) {
+    let targets = contextslam_sim::sensors::text_targets(world).unwrap_or_default();
+    let valid: Vec<_> = before
+        .landmarks
+        .iter()
+        .filter(|l| explained(&targets, &l.text, l.mean))
+        .collect();
+    let lost = valid
+        .iter()
+        .filter(|l| {
+            !after.landmarks.iter().any(|m| {
+                m.text == l.text
+                    && (m.mean[0] - l.mean[0]).hypot(m.mean[1] - l.mean[1]) <= STALE_TOLERANCE_M
+            })
+        })
+        .map(|l| (l.text.clone(), l.mean))
+        .collect();
+    (valid.len(), lost)
 }
 
 /// The landmarks of `map` that no text of `world` explains: (string, position), each with
@@ -351,13 +399,7 @@ pub fn stale_landmarks(
     let targets = contextslam_sim::sensors::text_targets(world).unwrap_or_default();
     map.landmarks
         .iter()
-        .filter(|l| {
-            !targets.iter().any(|t| {
-                t.text == l.text
-                    && (t.position[0] - l.mean[0]).hypot(t.position[1] - l.mean[1])
-                        <= STALE_TOLERANCE_M
-            })
-        })
+        .filter(|l| !explained(&targets, &l.text, l.mean))
         .map(|l| (l.text.clone(), l.mean, run.visit.looked_at(&l.text, l.mean)))
         .collect()
 }
@@ -385,6 +427,8 @@ fn run_store(
         stale_left_looked_at: 0,
         landmarks: 0,
         stale: Vec::new(),
+        unchanged_lost: Vec::new(),
+        first_valid: 0,
         error: None,
     };
     if let Err(e) = run_store_searches(settings, options, seed, catalogue, &mut result) {
@@ -423,6 +467,9 @@ fn run_store_searches(
     let unchanged = run_search_with(settings, &second, catalogue)?;
     write_search_outputs(&unchanged, &dir.join("unchanged"))?;
     result.unchanged = Some(VisitSummary::of(&unchanged.report));
+    let (valid, lost) = lost_landmarks(&first.updated_map, &unchanged.updated_map, &store);
+    result.first_valid = valid;
+    result.unchanged_lost = lost;
     let changed = SearchOptions {
         change: Some(seed),
         ..base.clone()
@@ -529,6 +576,10 @@ pub fn figures_table(f: &RevisitFigures) -> String {
     s.push_str(&format!(
         "| stale landmarks left where the visit looked | {} (anywhere: {}) | 0 |\n",
         f.stale_left_looked_at, f.stale_left
+    ));
+    s.push_str(&format!(
+        "| valid landmarks lost by the unchanged visit | {} of {} | (0) |\n",
+        f.unchanged_lost, f.unchanged_valid
     ));
     if let Some(r) = &f.relocalization {
         s.push_str(&format!(

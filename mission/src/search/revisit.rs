@@ -13,6 +13,14 @@
 //! sighting of its string at its place clears it for the rest of the visit. New strings
 //! become landmarks by the filter's own Eq. (11).
 //!
+//! A landmark still weakened when the visit ends is left out of the updated map. The two
+//! thresholds serve different ends: `remove_after` guards the filter, which localizes on the
+//! landmark for the rest of this visit; the saved map only decides what the next visit
+//! expects and which aisles it goes to. For that, `weaken_after` frames of its place read
+//! without it is evidence enough, and the costs are unequal: a string wrongly dropped is read
+//! again and re-added on the next pass (Eq. 11), while a stale one kept sends the next visit
+//! to the wrong aisle and is never revisited by a robot that trusts it.
+//!
 //! **Products whose remembered place turns out wrong** are forgotten: the robot was near the
 //! tag's remembered position, on the side it was seen from, for
 //! [`RevisitParams::product_check_s`] without the tag camera seeing it there; or a sign over
@@ -399,6 +407,13 @@ impl VisitMemory {
         let landmarks = grid
             .landmarks
             .into_iter()
+            .filter(|l| {
+                !self.landmarks.iter().any(|c| {
+                    c.verdict == LandmarkVerdict::Weakened
+                        && c.saved.text == l.text
+                        && distance(c.saved.mean, l.mean) <= r
+                })
+            })
             .map(|mut l| {
                 let fresh = mean_direction(
                     l.mean,
@@ -509,6 +524,34 @@ mod tests {
         assert_eq!(revisions[0].inflate, Some(p.weaken_factor));
         assert_eq!(revisions[1].inflate, None);
         assert_eq!(m.landmark_verdicts(), [0, 0, 0, 1]);
+    }
+
+    /// A landmark weakened but not yet removed when the visit ends is not saved; one that was
+    /// read again, and one whose place was never looked at, are.
+    #[test]
+    fn a_landmark_still_weakened_at_the_end_is_left_out_of_the_updated_map() {
+        let p = RevisitParams::default();
+        let saved = vec![
+            landmark("tea", [5.0, 5.0], Some(0.0)),
+            landmark("rice", [5.0, 9.0], Some(0.0)),
+            landmark("soap", [1.0, 1.0], Some(0.0)),
+        ];
+        let mut m = VisitMemory::new(Some(&prior(saved.clone(), vec![])), p);
+        // "tea"'s place read without it, for more than weaken_after frames and fewer than
+        // remove_after; "rice" read again; "soap" never looked at.
+        for frame in 0..i64::from(p.weaken_after + 1) {
+            m.record_text("pasta", [5.1, 5.0], [8.0, 5.0], frame * 200_000);
+        }
+        m.record_text("rice", [5.0, 9.1], [8.0, 9.0], 10_000_000);
+        assert_eq!(m.landmark_verdicts(), [1, 1, 1, 0]);
+        // The filter still holds all three (a weakened landmark is kept for localization).
+        let grid = SavedGrid {
+            landmarks: saved,
+            ..SavedGrid::default()
+        };
+        let map = m.updated_map(grid, &[], Pose2::IDENTITY, "h", 0.05);
+        let texts: Vec<&str> = map.landmarks.iter().map(|l| l.text.as_str()).collect();
+        assert_eq!(texts, ["rice", "soap"]);
     }
 
     /// A sign is unchecked until one of its strings is read again or its place is looked at;
