@@ -6,7 +6,8 @@
 //! - shoppers standing across an aisle make the robot re-plan round through the other aisle
 //!   without touching anyone (the product behind them is not yet found: see that test);
 //! - a lidar that falls silent mid-search ends the mission in Safe Stop with the robot at rest;
-//! - a shopper giving way behind a robot wedged at a shelf corner does not hold it forever.
+//! - a shopper giving way behind a robot wedged at a shelf corner does not hold it forever;
+//! - an aisle that the map shows longer while it is searched is searched to its new end.
 
 use contextslam_mission::search::search_command::{SearchOptions, SearchRun, run_search};
 use contextslam_tests::committed_settings;
@@ -145,4 +146,32 @@ fn a_shopper_giving_way_behind_a_wedged_robot_does_not_hold_it_forever() {
     assert!(r.total_time_s < 300.0, "{} s", r.total_time_s);
     assert_eq!(r.collisions, 0);
     assert_eq!(r.person_contacts, 0);
+}
+
+/// A regression from the product search benchmark: in generated store 1033 the robot read
+/// "canned" from the middle of an aisle that the map then held as 2 m shorter than it is, drove
+/// it to the end known when the traverse began, and turned back 1.7 m from the canned beans'
+/// tag (the tag cameras reach 1.5 m): both attempts spent, the beans never seen. The far end
+/// of a traverse now follows the aisle as the map grows. `report.json`'s `believed_home` is the
+/// robot's own belief; `returned_home` is the referee's, from the truth.
+#[test]
+fn an_aisle_that_grows_while_it_is_searched_is_searched_to_its_new_end() {
+    let options = SearchOptions {
+        world: "generated:1033".into(),
+        products: vec!["flour".into(), "canned beans".into(), "dish soap".into()],
+        people: Some(2),
+        seed: 1033,
+        world_seed: 1033,
+        ..SearchOptions::default()
+    };
+    let run = search(&options);
+    let r = &run.report;
+    assert!(
+        r.products.iter().all(|p| p.found),
+        "{:?} ({})",
+        r.products,
+        r.terminal_state
+    );
+    assert!(r.returned_home && r.believed_home);
+    assert_eq!(r.collisions, 0);
 }

@@ -77,6 +77,9 @@ pub const AISLE_RETRY_US: i64 = 15_000_000;
 pub const AISLE_VISIT_TRIES: u8 = 3;
 /// Spacing of the points a traverse passes on the aisle's axis (m).
 pub const TRAVERSE_STEP_M: f32 = 1.0;
+/// A traverse's far end that has moved out along the aisle's axis by more than this (m) since
+/// the traverse began is followed (the aisle grew with the map).
+pub const TRAVERSE_EXTEND_M: f32 = 0.5;
 /// A via point is passed within this distance (m).
 pub const VIA_TOLERANCE_M: f32 = 0.6;
 /// An aisle's signs count as read once the robot has been this close to its middle (m).
@@ -1362,17 +1365,7 @@ impl Loop<'_> {
                             .clamp(0.0, 1.0);
                         [near[0] + t * dx, near[1] + t * dy]
                     });
-                let len = distance(start, far);
-                let n = (len / TRAVERSE_STEP_M).floor().clamp(0.0, 200.0) as usize;
-                (1..n)
-                    .map(|k| {
-                        let f = k as f32 / n as f32;
-                        [
-                            start[0] + f * (far[0] - start[0]),
-                            start[1] + f * (far[1] - start[1]),
-                        ]
-                    })
-                    .collect()
+                axis_points(start, far)
             } else {
                 VecDeque::new()
             };
@@ -1496,6 +1489,32 @@ impl Loop<'_> {
                 .front()
                 .map_or(distance(here, goal.point), |v| distance(here, *v));
             goal.progress_at = now.micros();
+        }
+        // The far end of a traverse follows the aisle as the map grows. An aisle first
+        // detected from its middle is shorter than it is; driven only to the end known when
+        // the traverse began, its last metres go unseen (generated store 1033: a tag 0.9 m
+        // beyond that end, 1.7 m from where the robot turned back, never in the 1.5 m of the
+        // tag cameras).
+        if goal.kind == GoalKind::Traverse
+            && goal.via.is_empty()
+            && let Some(Command::TraverseAisle { aisle }) = self.command
+            && let Some(a) = self.tracker.aisles().get(usize::from(aisle))
+        {
+            let [e0, e1] = a.entrances;
+            let (far, near) = if distance(e0, goal.point) <= distance(e1, goal.point) {
+                (e0, e1)
+            } else {
+                (e1, e0)
+            };
+            // Farther out along the axis than the goal by a useful step: extend.
+            if distance(near, far) > distance(near, goal.point) + TRAVERSE_EXTEND_M {
+                goal.via = axis_points(goal.point, far);
+                goal.via.push_front(goal.point);
+                goal.point = far;
+                goal.path.clear();
+                goal.plan_length = None;
+                goal.progress_at = now.micros();
+            }
         }
         let target = goal.via.front().copied().unwrap_or(goal.point);
         let d = distance(here, target);
@@ -1748,6 +1767,21 @@ fn pure_pursuit(pose: Pose2, path: &[[f32; 2]]) -> Twist {
         linear_mps,
         angular_rps,
     }
+}
+
+/// The points every [`TRAVERSE_STEP_M`] strictly between `start` and `far`, in order.
+fn axis_points(start: [f32; 2], far: [f32; 2]) -> VecDeque<[f32; 2]> {
+    let len = distance(start, far);
+    let n = (len / TRAVERSE_STEP_M).floor().clamp(0.0, 200.0) as usize;
+    (1..n)
+        .map(|k| {
+            let f = k as f32 / n as f32;
+            [
+                start[0] + f * (far[0] - start[0]),
+                start[1] + f * (far[1] - start[1]),
+            ]
+        })
+        .collect()
 }
 
 /// Steps the deliberation through one tick's events, in order; returns the commands issued.
