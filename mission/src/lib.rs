@@ -20,6 +20,9 @@ pub mod odometry_sync;
 pub mod pose2d;
 pub mod random_forest;
 pub mod relations;
+pub mod ros_replay;
+#[cfg(feature = "rosbag")]
+pub mod rosbag_replay;
 pub mod run_stats;
 pub mod search;
 pub mod settings;

@@ -1,9 +1,10 @@
 //! Replays a recording through contextSLAM (the `contextslam map` command): every laser
 //! reading, in file order, goes to the filter with the odometry pose of that reading.
 //!
-//! One loop, [`replay_with`], replays any [`RecordSource`]: a CARMEN log ([`replay_carmen`])
-//! or a ROS 2 MCAP recording ([`crate::mcap_replay::replay_mcap`]), so both formats are
-//! mapped by the same code.
+//! One loop, [`replay_with`], replays any [`RecordSource`]: a CARMEN log ([`replay_carmen`]),
+//! a ROS 2 MCAP recording ([`crate::mcap_replay::replay_mcap`]) or, with the `rosbag` feature,
+//! a ROS 1 bag (`crate::rosbag_replay::replay_bag`), so every format is mapped by the same
+//! code.
 //!
 //! Outputs, as GMapping gives them: the final best particle's path at every reading (the
 //! particle's corrected pose at the last update composed with the odometry since), the causal
@@ -49,7 +50,7 @@ pub struct ReplayOptions {
 /// Why a replay stopped.
 ///
 /// `line` is where in the recording: the 1-based line of a CARMEN log, the 1-based position of
-/// the message (all topics counted) in an MCAP file.
+/// the message (all topics counted) in an MCAP file or a bag.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     /// A log line could not be read.
@@ -58,6 +59,10 @@ pub enum ReplayError {
     /// An MCAP recording could not be read.
     #[error(transparent)]
     Mcap(#[from] crate::mcap_replay::McapError),
+    /// A ROS 1 bag could not be read.
+    #[cfg(feature = "rosbag")]
+    #[error(transparent)]
+    Bag(#[from] crate::rosbag_replay::BagError),
     /// The configuration with the command line's overrides is invalid.
     #[error("configuration field `slam.{}` is out of range (after command-line overrides)", .0.field)]
     Config(ConfigError),

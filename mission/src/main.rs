@@ -20,8 +20,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Map a CARMEN log or a ROS 2 MCAP recording with contextSLAM and write trajectory, map
-    /// and statistics.
+    /// Map a CARMEN log, a ROS 2 MCAP recording or a ROS 1 bag (with the `rosbag` feature)
+    /// with contextSLAM and write trajectory, map and statistics.
     Map(MapArgs),
     /// Evaluate results.
     #[command(subcommand)]
@@ -548,16 +548,33 @@ fn parse_seeds(s: &str) -> Result<Vec<u64>, String> {
 #[derive(Args)]
 struct MapArgs {
     /// The CARMEN log (.clf).
-    #[arg(long, required_unless_present = "mcap", conflicts_with = "mcap")]
+    #[cfg_attr(
+        not(feature = "rosbag"),
+        arg(long, required_unless_present = "mcap", conflicts_with = "mcap")
+    )]
+    #[cfg_attr(
+        feature = "rosbag",
+        arg(
+            long,
+            required_unless_present_any = ["mcap", "bag"],
+            conflicts_with_all = ["mcap", "bag"]
+        )
+    )]
     log: Option<PathBuf>,
     /// A ROS 2 recording (.mcap, uncompressed chunks, CDR messages): LaserScan on
     /// --scan-topic, Odometry on --odom-topic, the laser's mounting from /tf_static or /tf.
     #[arg(long)]
     mcap: Option<PathBuf>,
-    /// With --mcap: the sensor_msgs/msg/LaserScan topic.
+    /// A ROS 1 recording (.bag, format 2.0, chunks uncompressed, bz2 or lz4): sensor_msgs/LaserScan on
+    /// --scan-topic, nav_msgs/Odometry on --odom-topic, the laser's mounting from /tf_static
+    /// or /tf.
+    #[cfg(feature = "rosbag")]
+    #[arg(long, conflicts_with = "mcap")]
+    bag: Option<PathBuf>,
+    /// With --mcap or --bag: the LaserScan topic.
     #[arg(long, default_value = "/scan")]
     scan_topic: String,
-    /// With --mcap: the nav_msgs/msg/Odometry topic.
+    /// With --mcap or --bag: the Odometry topic.
     #[arg(long, default_value = "/odom")]
     odom_topic: String,
     /// Output directory (created if missing).
@@ -578,8 +595,8 @@ struct MapArgs {
     /// Update after this much rotation (rad), overriding the configuration.
     #[arg(long)]
     angular_update: Option<f32>,
-    /// Skip malformed log lines or MCAP messages (counted in stats.json) instead of stopping
-    /// at the first.
+    /// Skip malformed log lines or MCAP or bag messages (counted in stats.json) instead of
+    /// stopping at the first.
     #[arg(long)]
     skip_bad_lines: bool,
     /// No progress bar.
@@ -627,20 +644,32 @@ fn run(cli: Cli) -> Result<(), String> {
                 progress: !a.quiet,
                 skip_bad_lines: a.skip_bad_lines,
             };
-            let (recording, mapped) = match (&a.log, &a.mcap) {
-                (Some(log), _) => (log, run_map(log, &a.out, &settings, &options)),
-                (None, Some(mcap)) => {
-                    let topics = contextslam_mission::mcap_replay::McapTopics {
-                        scan: a.scan_topic.clone(),
-                        odom: a.odom_topic.clone(),
-                    };
+            let topics = contextslam_mission::ros_replay::RosTopics {
+                scan: a.scan_topic.clone(),
+                odom: a.odom_topic.clone(),
+            };
+            #[cfg(feature = "rosbag")]
+            let bag = a.bag.as_ref();
+            #[cfg(not(feature = "rosbag"))]
+            let bag: Option<&PathBuf> = None;
+            let (recording, mapped) = match (&a.log, &a.mcap, bag) {
+                (Some(log), _, _) => (log, run_map(log, &a.out, &settings, &options)),
+                (None, Some(mcap), _) => {
                     let mapped = contextslam_mission::map_command::run_map_mcap(
                         mcap, &topics, &a.out, &settings, &options,
                     );
                     (mcap, mapped)
                 }
-                // clap requires one of the two.
-                (None, None) => return Err("give --log or --mcap".into()),
+                #[cfg(feature = "rosbag")]
+                (None, None, Some(bag)) => {
+                    let mapped = contextslam_mission::map_command::run_map_bag(
+                        bag, &topics, &a.out, &settings, &options,
+                    );
+                    (bag, mapped)
+                }
+                // clap requires one of them.
+                _ if cfg!(feature = "rosbag") => return Err("give --log, --mcap or --bag".into()),
+                _ => return Err("give --log or --mcap".into()),
             };
             let (replay, s) = mapped.map_err(|e| e.to_string())?;
             for w in &replay.warnings {

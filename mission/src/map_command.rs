@@ -4,6 +4,8 @@
 use crate::atomic_file::{OutputError, write_atomic};
 use crate::log_replay::{ReplayError, ReplayOptions, ReplayOutput, replay_carmen};
 use crate::mcap_replay::{McapTopics, replay_mcap};
+#[cfg(feature = "rosbag")]
+use crate::rosbag_replay::{BagTopics, replay_bag};
 use crate::run_stats::MapRunStats;
 use crate::settings::Settings;
 use crate::tum::write_tum;
@@ -52,6 +54,21 @@ pub fn run_map_mcap(
 ) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
     map_with(recording, out_dir, options, || {
         replay_mcap(recording, topics, settings, options)
+    })
+}
+
+/// Replays the ROS 1 bag `bag` (scans and odometry on `topics`) and writes the same outputs
+/// as [`run_map`].
+#[cfg(feature = "rosbag")]
+pub fn run_map_bag(
+    bag: &Path,
+    topics: &BagTopics,
+    out_dir: &Path,
+    settings: &Settings,
+    options: &ReplayOptions,
+) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
+    map_with(bag, out_dir, options, || {
+        replay_bag(bag, topics, settings, options)
     })
 }
 

@@ -101,3 +101,39 @@ pub mod synthetic {
         best
     }
 }
+
+/// Asserts that `other`, the replay of a recording converted from a CARMEN log, went as
+/// `carmen`, the replay of the log itself: the same readings at the same stamps in the same
+/// order, the same odometry interpolations and filter updates, no warnings, the same headings
+/// within 1e-6 rad and positions within 1e-6 m. The quaternion's yaw is the CARMEN heading to
+/// within rounding (about 1e-16 rad), so the f64 poses may differ in their last bits; the
+/// filter sees them as f32, where they agree. Returns how many poses are bit-identical and the
+/// largest position difference (m).
+pub fn assert_replays_alike(
+    carmen: &contextslam_mission::log_replay::ReplayOutput,
+    other: &contextslam_mission::log_replay::ReplayOutput,
+) -> (usize, f64) {
+    assert_eq!(other.trajectory.len(), carmen.trajectory.len());
+    assert_eq!(other.odometry_sync, carmen.odometry_sync);
+    assert!(other.warnings.is_empty(), "{:?}", other.warnings);
+    assert_eq!(
+        other.filter_stats.updates, carmen.filter_stats.updates,
+        "the filter updated at the same readings"
+    );
+    let mut worst = 0.0f64;
+    let mut identical = 0usize;
+    for (a, b) in carmen.trajectory.iter().zip(&other.trajectory) {
+        assert_eq!(a.0, b.0, "same reading stamps in the same order");
+        worst = worst.max((a.1.x - b.1.x).hypot(a.1.y - b.1.y));
+        identical += usize::from(a.1 == b.1);
+        assert!(
+            (a.1.theta - b.1.theta).abs() < 1e-6,
+            "{}: heading {} vs {}",
+            a.0,
+            a.1.theta,
+            b.1.theta
+        );
+    }
+    assert!(worst <= 1e-6, "trajectories differ by {worst} m");
+    (identical, worst)
+}

@@ -272,31 +272,8 @@ fn aces_as_mcap_maps_like_the_carmen_log() {
         "every FLASER and ODOM became a message"
     );
     assert_eq!(carmen.trajectory.len(), 7374);
-    assert_eq!(from_mcap.trajectory.len(), carmen.trajectory.len());
     assert_eq!(mcap_stats.readings, carmen_stats.readings);
-    assert_eq!(from_mcap.odometry_sync, carmen.odometry_sync);
-    assert!(from_mcap.warnings.is_empty(), "{:?}", from_mcap.warnings);
-    assert_eq!(
-        from_mcap.filter_stats.updates, carmen.filter_stats.updates,
-        "the filter updated at the same readings"
-    );
-    // The quaternion's yaw is the CARMEN heading to within rounding (about 1e-16 rad), so the
-    // f64 poses may differ in their last bits; the filter sees them as f32, where they agree.
-    let mut worst = 0.0f64;
-    let mut identical = 0usize;
-    for (a, b) in carmen.trajectory.iter().zip(&from_mcap.trajectory) {
-        assert_eq!(a.0, b.0, "same reading stamps in the same order");
-        let d = (a.1.x - b.1.x).hypot(a.1.y - b.1.y);
-        worst = worst.max(d);
-        identical += usize::from(a.1 == b.1);
-        assert!(
-            (a.1.theta - b.1.theta).abs() < 1e-6,
-            "{}: heading {} vs {}",
-            a.0,
-            a.1.theta,
-            b.1.theta
-        );
-    }
+    let (identical, worst) = contextslam_tests::assert_replays_alike(&carmen, &from_mcap);
     println!(
         "ACES seed 7: CARMEN {carmen_s:.2} s (loop {:.2} s), MCAP {mcap_s:.2} s (loop {:.2} s); \
          {identical} of {} poses bit-identical, largest difference {worst:.3e} m",
@@ -304,7 +281,6 @@ fn aces_as_mcap_maps_like_the_carmen_log() {
         from_mcap.wall_seconds,
         carmen.trajectory.len()
     );
-    assert!(worst <= 1e-6, "trajectories differ by {worst} m");
     for name in ["trajectory.tum", "map.pgm", "stats.json"] {
         assert!(
             dir.path().join("mcap").join(name).exists(),

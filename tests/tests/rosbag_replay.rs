@@ -1,0 +1,776 @@
+//! `contextslam map --bag`: a real CARMEN log, converted here to a ROS 1 bag (format 2.0,
+//! written by this file's own writer: uncompressed chunks, index records, connection and chunk
+//! info records after the chunks; LaserScan on /scan, Odometry on /odom, the laser's mounting on
+//! /tf_static), maps to the same trajectory as the log itself; and bags that cannot be read are
+//! refused, naming the file (and, for a bad message, its topic and field; for a wrong type, both
+//! types).
+
+use contextslam_mission::carmen::{CarmenReader, LaserRecord, Record};
+use contextslam_mission::log_replay::{RecordSource, ReplayError, ReplayOptions};
+use contextslam_mission::map_command::{MapCommandError, run_map, run_map_bag};
+use contextslam_mission::pose2d::Pose2d;
+use contextslam_mission::rosbag_replay::{
+    BagError, BagRecords, BagTopics, LASER_SCAN, LASER_SCAN_MD5, ODOMETRY, ODOMETRY_MD5,
+    TF_MESSAGE, TF_MESSAGE_BEFORE_TF2, TF_MESSAGE_MD5, replay_bag,
+};
+use contextslam_mission::timestamp::Timestamp;
+use contextslam_tests::{committed_settings, shared_data};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// ROS 1 serialization: little-endian, packed; strings and arrays carry a `uint32` length.
+#[derive(Default)]
+struct Ros1(Vec<u8>);
+
+impl Ros1 {
+    fn u32(&mut self, v: u32) -> &mut Self {
+        self.0.extend(v.to_le_bytes());
+        self
+    }
+    fn f32s(&mut self, vs: &[f32]) -> &mut Self {
+        vs.iter().for_each(|v| self.0.extend(v.to_le_bytes()));
+        self
+    }
+    fn f64s(&mut self, vs: &[f64]) -> &mut Self {
+        vs.iter().for_each(|v| self.0.extend(v.to_le_bytes()));
+        self
+    }
+    fn text(&mut self, s: &str) -> &mut Self {
+        self.u32(s.len() as u32);
+        self.0.extend(s.as_bytes());
+        self
+    }
+    /// `std_msgs/Header`: seq, stamp (seconds, nanoseconds), frame.
+    fn stamped(&mut self, seq: u32, t: Timestamp, frame: &str) -> &mut Self {
+        let (secs, nsecs) = ros_time(t);
+        self.u32(seq).u32(secs).u32(nsecs).text(frame)
+    }
+    /// A planar pose as `geometry_msgs/Point` and `Quaternion`.
+    fn planar(&mut self, p: &Pose2d) -> &mut Self {
+        let half = p.theta / 2.0;
+        self.f64s(&[p.x, p.y, 0.0, 0.0, 0.0, half.sin(), half.cos()])
+    }
+}
+
+fn ros_time(t: Timestamp) -> (u32, u32) {
+    (
+        t.0.div_euclid(1_000_000) as u32,
+        (t.0.rem_euclid(1_000_000) * 1000) as u32,
+    )
+}
+
+fn scan_payload(l: &LaserRecord, range_min: f32, range_max: f32) -> Vec<u8> {
+    let n = l.ranges.len();
+    let angle_max = l.angle_min + l.angle_increment * n.saturating_sub(1) as f32;
+    let mut m = Ros1::default();
+    m.stamped(l.line as u32, l.ipc_timestamp, "laser")
+        .f32s(&[l.angle_min, angle_max, l.angle_increment, 0.0, 0.0])
+        .f32s(&[range_min, range_max])
+        .u32(n as u32)
+        .f32s(&l.ranges)
+        .u32(0);
+    m.0
+}
+
+fn odometry_payload(t: Timestamp, pose: &Pose2d, tv: f64, rv: f64) -> Vec<u8> {
+    let mut m = Ros1::default();
+    m.stamped(0, t, "odom")
+        .text("base_link")
+        .planar(pose)
+        .f64s(&[0.0; 36])
+        .f64s(&[tv, 0.0, 0.0, 0.0, 0.0, rv])
+        .f64s(&[0.0; 36]);
+    m.0
+}
+
+fn transforms_payload(t: Timestamp, links: &[(&str, &str, Pose2d)]) -> Vec<u8> {
+    let mut m = Ros1::default();
+    m.u32(links.len() as u32);
+    for (parent, child, pose) in links {
+        m.stamped(0, t, parent).text(child).planar(pose);
+    }
+    m.0
+}
+
+/// One `name=value` field of a record header.
+fn field(name: &str, value: &[u8]) -> Vec<u8> {
+    let mut f = ((name.len() + 1 + value.len()) as u32)
+        .to_le_bytes()
+        .to_vec();
+    f.extend(name.as_bytes());
+    f.push(b'=');
+    f.extend(value);
+    f
+}
+
+/// A bag record: header length, header fields, data length, data.
+fn record(fields: &[Vec<u8>], data: &[u8]) -> Vec<u8> {
+    let header = fields.concat();
+    let mut r = (header.len() as u32).to_le_bytes().to_vec();
+    r.extend(header);
+    r.extend((data.len() as u32).to_le_bytes());
+    r.extend(data);
+    r
+}
+
+fn time_field(name: &str, t: Timestamp) -> Vec<u8> {
+    let (secs, nsecs) = ros_time(t);
+    field(name, &[secs.to_le_bytes(), nsecs.to_le_bytes()].concat())
+}
+
+/// A connection: id, topic, type, MD5 of the definition.
+#[derive(Clone)]
+struct Connection {
+    id: u32,
+    topic: String,
+    message_type: String,
+    md5: String,
+}
+
+impl Connection {
+    fn record(&self) -> Vec<u8> {
+        let op = field("op", &[0x07]);
+        let conn = field("conn", &self.id.to_le_bytes());
+        let data = [
+            field("topic", self.topic.as_bytes()),
+            field("type", self.message_type.as_bytes()),
+            field("md5sum", self.md5.as_bytes()),
+            field("message_definition", b"(not needed by the reader)"),
+            field("callerid", b"/rosbag_replay_test"),
+            field("latching", b"0"),
+        ]
+        .concat();
+        record(&[op, conn, field("topic", self.topic.as_bytes())], &data)
+    }
+}
+
+/// A chunk written: where, its time span, its messages per connection.
+struct ChunkInfo {
+    pos: u64,
+    start: Timestamp,
+    end: Timestamp,
+    counts: BTreeMap<u32, u32>,
+}
+
+/// A bag 2.0 being written in memory: messages go into the open chunk, which is closed (with
+/// its index records) once it holds `chunk_bytes`.
+struct BagWriter {
+    file: Vec<u8>,
+    chunk_bytes: usize,
+    connections: BTreeMap<String, Connection>,
+    written: BTreeSet<u32>,
+    chunk: Vec<u8>,
+    /// Per connection of the open chunk: (time, offset in the chunk) of each message.
+    index: BTreeMap<u32, Vec<(Timestamp, u32)>>,
+    span: Option<(Timestamp, Timestamp)>,
+    infos: Vec<ChunkInfo>,
+}
+
+/// The bag header record's fixed size (`rosbag` pads it so it can be rewritten in place).
+const BAG_HEADER_BYTES: usize = 4096;
+
+/// Where the first chunk starts: after the version line and the bag header record.
+const FIRST_CHUNK: usize = 13 + BAG_HEADER_BYTES;
+
+/// Where the bag header's `index_pos` value is in the files written here: after the version
+/// line, the header's length, the `op` field (length, `op=`, 1 byte) and `index_pos=`'s length
+/// and name.
+const INDEX_POS_AT: usize = 13 + 4 + (4 + 4) + (4 + 10);
+
+impl BagWriter {
+    fn new(chunk_bytes: usize) -> Self {
+        let mut file = b"#ROSBAG V2.0\n".to_vec();
+        file.resize(file.len() + BAG_HEADER_BYTES, 0);
+        BagWriter {
+            file,
+            chunk_bytes,
+            connections: BTreeMap::new(),
+            written: BTreeSet::new(),
+            chunk: Vec::new(),
+            index: BTreeMap::new(),
+            span: None,
+            infos: Vec::new(),
+        }
+    }
+
+    fn connect(&mut self, topic: &str, message_type: &str, md5: &str) {
+        let id = self.connections.len() as u32;
+        let c = Connection {
+            id,
+            topic: topic.into(),
+            message_type: message_type.into(),
+            md5: md5.into(),
+        };
+        self.connections.insert(topic.into(), c);
+    }
+
+    fn ros_connections(&mut self) {
+        self.connect("/scan", LASER_SCAN, LASER_SCAN_MD5);
+        self.connect("/odom", ODOMETRY, ODOMETRY_MD5);
+        self.connect("/tf_static", TF_MESSAGE, TF_MESSAGE_MD5);
+    }
+
+    fn message(&mut self, topic: &str, t: Timestamp, data: &[u8]) {
+        let c = self.connections[topic].clone();
+        // A connection's record goes before its first message (in the chunk that holds it).
+        if self.written.insert(c.id) {
+            self.chunk.extend(c.record());
+        }
+        let offset = self.chunk.len() as u32;
+        let header = [
+            field("op", &[0x02]),
+            field("conn", &c.id.to_le_bytes()),
+            time_field("time", t),
+        ];
+        self.chunk.extend(record(&header, data));
+        self.index.entry(c.id).or_default().push((t, offset));
+        let (start, end) = self.span.get_or_insert((t, t));
+        *start = (*start).min(t);
+        *end = (*end).max(t);
+        if self.chunk.len() >= self.chunk_bytes {
+            self.close_chunk();
+        }
+    }
+
+    fn close_chunk(&mut self) {
+        let Some((start, end)) = self.span.take() else {
+            return;
+        };
+        let pos = self.file.len() as u64;
+        let header = [
+            field("op", &[0x05]),
+            field("compression", b"none"),
+            field("size", &(self.chunk.len() as u32).to_le_bytes()),
+        ];
+        self.file.extend(record(&header, &self.chunk));
+        let mut counts = BTreeMap::new();
+        for (conn, entries) in std::mem::take(&mut self.index) {
+            let header = [
+                field("op", &[0x04]),
+                field("ver", &1u32.to_le_bytes()),
+                field("conn", &conn.to_le_bytes()),
+                field("count", &(entries.len() as u32).to_le_bytes()),
+            ];
+            let mut data = Vec::new();
+            for (t, offset) in &entries {
+                let (secs, nsecs) = ros_time(*t);
+                data.extend([secs, nsecs, *offset].map(u32::to_le_bytes).concat());
+            }
+            self.file.extend(record(&header, &data));
+            counts.insert(conn, entries.len() as u32);
+        }
+        self.chunk.clear();
+        self.infos.push(ChunkInfo {
+            pos,
+            start,
+            end,
+            counts,
+        });
+    }
+
+    /// The finished file: the last chunk closed, then the index section (connection records,
+    /// chunk info records) and the bag header pointing at it.
+    fn finish(mut self) -> Vec<u8> {
+        self.close_chunk();
+        let index_pos = self.file.len() as u64;
+        for c in self.connections.values() {
+            self.file.extend(c.record());
+        }
+        for info in &self.infos {
+            let header = [
+                field("op", &[0x06]),
+                field("ver", &1u32.to_le_bytes()),
+                field("chunk_pos", &info.pos.to_le_bytes()),
+                time_field("start_time", info.start),
+                time_field("end_time", info.end),
+                field("count", &(info.counts.len() as u32).to_le_bytes()),
+            ];
+            let data: Vec<u8> = info
+                .counts
+                .iter()
+                .flat_map(|(conn, n)| [conn.to_le_bytes(), n.to_le_bytes()].concat())
+                .collect();
+            self.file.extend(record(&header, &data));
+        }
+        let fields = [
+            field("op", &[0x03]),
+            field("index_pos", &index_pos.to_le_bytes()),
+            field("conn_count", &(self.connections.len() as u32).to_le_bytes()),
+            field("chunk_count", &(self.infos.len() as u32).to_le_bytes()),
+        ];
+        let header_len: usize = fields.iter().map(Vec::len).sum();
+        let padding = vec![b' '; BAG_HEADER_BYTES - 8 - header_len];
+        let bag_header = record(&fields, &padding);
+        assert_eq!(bag_header.len(), BAG_HEADER_BYTES);
+        self.file[13..13 + BAG_HEADER_BYTES].copy_from_slice(&bag_header);
+        self.file
+    }
+
+    fn write(self, path: &Path) {
+        std::fs::write(path, self.finish()).unwrap();
+    }
+}
+
+/// Converts a CARMEN log to a bag, every record a message in file order, in chunks of about
+/// `rosbag record`'s default size (768 KiB). Only for a log whose laser lines carry the
+/// odometry of the `ODOM` line before them (as ACES's do): a LaserScan has no pose, so the
+/// reader gives a reading the last odometry message's pose, and the conversion is faithful
+/// only if that is what the log's line says.
+fn convert(clf: &Path, bag: &Path) -> (usize, usize) {
+    let settings = committed_settings();
+    let mut out = BagWriter::new(768 * 1024);
+    out.ros_connections();
+    let mut last_odometry = None;
+    let mut laser_offset = None;
+    let mut n = 0usize;
+    for record in CarmenReader::open(clf).unwrap() {
+        match record.unwrap() {
+            Record::Laser(l) => {
+                assert_eq!(
+                    Some(l.odometry),
+                    last_odometry,
+                    "line {}: the laser's odometry is the last ODOM's (the conversion relies on it)",
+                    l.line
+                );
+                if laser_offset.is_none() {
+                    // The mounting, once, before the first scan (as a static transform
+                    // publisher's latched message is recorded).
+                    let links = [("base_link", "laser", l.laser_offset)];
+                    let tf = transforms_payload(l.ipc_timestamp, &links);
+                    out.message("/tf_static", l.ipc_timestamp, &tf);
+                    laser_offset = Some(l.laser_offset);
+                }
+                assert_eq!(Some(l.laser_offset), laser_offset, "one mounting per log");
+                let scan = scan_payload(
+                    &l,
+                    settings.carmen.min_range_m,
+                    settings.carmen.flaser_max_range_m,
+                );
+                out.message("/scan", l.ipc_timestamp, &scan);
+                n += 1;
+            }
+            Record::Odometry(o) => {
+                let data = odometry_payload(o.ipc_timestamp, &o.pose, o.tv, o.rv);
+                out.message("/odom", o.ipc_timestamp, &data);
+                last_odometry = Some(o.pose);
+                n += 1;
+            }
+            Record::Param { .. } => {}
+        }
+    }
+    out.close_chunk();
+    let chunks = out.infos.len();
+    out.write(bag);
+    (n, chunks)
+}
+
+#[test]
+fn aces_as_a_bag_maps_like_the_carmen_log() {
+    let clf = shared_data("aces/aces.clf");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("aces.bag");
+    let (messages, chunks) = convert(&clf, &bag);
+    let settings = committed_settings();
+    let options = ReplayOptions {
+        seed: 7,
+        ..ReplayOptions::default()
+    };
+
+    let t0 = Instant::now();
+    let (carmen, carmen_stats) =
+        run_map(&clf, &dir.path().join("carmen"), &settings, &options).expect("CARMEN map");
+    let carmen_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let (from_bag, bag_stats) = run_map_bag(
+        &bag,
+        &BagTopics::default(),
+        &dir.path().join("bag"),
+        &settings,
+        &options,
+    )
+    .expect("bag map");
+    let bag_s = t0.elapsed().as_secs_f64();
+
+    assert_eq!(
+        messages,
+        7374 + 7375,
+        "every FLASER and ODOM became a message"
+    );
+    assert!(chunks > 1, "the log spans several chunks ({chunks})");
+    assert_eq!(carmen.trajectory.len(), 7374);
+    assert_eq!(bag_stats.readings, carmen_stats.readings);
+    let (identical, worst) = contextslam_tests::assert_replays_alike(&carmen, &from_bag);
+    println!(
+        "ACES seed 7: CARMEN {carmen_s:.2} s (loop {:.2} s), bag {bag_s:.2} s (loop {:.2} s, {chunks} chunks, {} bytes); \
+         {identical} of {} poses bit-identical, largest difference {worst:.3e} m",
+        carmen.wall_seconds,
+        from_bag.wall_seconds,
+        std::fs::metadata(&bag).unwrap().len(),
+        carmen.trajectory.len()
+    );
+    for name in ["trajectory.tum", "map.pgm", "stats.json"] {
+        assert!(dir.path().join("bag").join(name).exists(), "{name} written");
+    }
+}
+
+fn tiny_scan(ranges: Vec<f32>, t: Timestamp) -> LaserRecord {
+    LaserRecord {
+        line: 0,
+        ranges,
+        angle_min: -0.5,
+        angle_increment: 0.5,
+        max_range: None,
+        laser_offset: Pose2d::IDENTITY,
+        odometry: Pose2d::IDENTITY,
+        ipc_timestamp: t,
+        logger_timestamp: 0.0,
+    }
+}
+
+fn records(path: &Path) -> (Vec<Record>, Vec<String>) {
+    let mut source = BagRecords::open(path, &BagTopics::default()).expect("opens");
+    let mut out = Vec::new();
+    while let Some(r) = source.next_record() {
+        out.push(r.expect("record"));
+    }
+    (out, source.warnings())
+}
+
+#[test]
+fn the_mounting_comes_from_a_tf_chain_and_scans_get_the_last_odometry() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tiny.bag");
+    // One message a chunk: the order across chunks is the file's.
+    let mut out = BagWriter::new(1);
+    out.ros_connections();
+    // The pre-tf2 type name on /tf, as older bags have it.
+    out.connect("/tf", TF_MESSAGE_BEFORE_TF2, TF_MESSAGE_MD5);
+    out.connect(
+        "/camera",
+        "sensor_msgs/Image",
+        "060021388200f6f0f447d0fcd9c64743",
+    );
+    let t = Timestamp;
+    let mount = Pose2d::new(0.25, -0.1, std::f64::consts::FRAC_PI_2);
+    out.message(
+        "/tf_static",
+        t(0),
+        &transforms_payload(t(0), &[("base_link", "mount", mount)]),
+    );
+    out.message(
+        "/tf",
+        t(100_000),
+        &transforms_payload(
+            t(100_000),
+            &[("mount", "laser", Pose2d::new(0.5, 0.0, 0.0))],
+        ),
+    );
+    out.message("/camera", t(200_000), b"not read");
+    let scan = tiny_scan(vec![1.0, f32::INFINITY, 3.0], t(1_500_000));
+    out.message("/scan", t(900_000), &scan_payload(&scan, 0.1, 30.0));
+    let p = Pose2d::new(1.0, 2.0, 0.5);
+    out.message(
+        "/odom",
+        t(1_000_000),
+        &odometry_payload(t(1_000_000), &p, 0.1, 0.0),
+    );
+    out.message("/scan", t(1_500_000), &scan_payload(&scan, 0.1, 30.0));
+    out.write(&path);
+
+    let (recs, warnings) = records(&path);
+    // The scan before any odometry is dropped and counted; the other follows the odometry.
+    assert_eq!(recs.len(), 2, "{recs:?}");
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].contains("1 scans") && warnings[0].contains("before the first odometry"));
+    let Record::Odometry(o) = &recs[0] else {
+        panic!("{recs:?}")
+    };
+    assert_eq!((o.tv, o.ipc_timestamp), (0.1, t(1_000_000)));
+    let Record::Laser(l) = &recs[1] else {
+        panic!("{recs:?}")
+    };
+    // laser in mount (0.5, 0) → mount's x is the base's y: (0.25, 0.4), turned a quarter.
+    assert!(
+        (l.laser_offset.x - 0.25).abs() < 1e-12 && (l.laser_offset.y - 0.4).abs() < 1e-12,
+        "{:?}",
+        l.laser_offset
+    );
+    assert!((l.laser_offset.theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    assert_eq!(l.odometry.x, 1.0);
+    assert!((l.odometry.theta - 0.5).abs() < 1e-15);
+    assert_eq!(l.ipc_timestamp, t(1_500_000));
+    // Logger time counts from the bag's first message (the mounting, at time 0).
+    assert!(
+        (l.logger_timestamp - 1.5).abs() < 1e-12,
+        "{}",
+        l.logger_timestamp
+    );
+    // The 6th message: /tf_static, /tf, /camera, /scan, /odom, /scan.
+    assert_eq!(l.line, 6);
+    // +Inf ("no return", REP 117) becomes the maximum range, which the replay reads as such.
+    assert_eq!(l.ranges, vec![1.0, 30.0, 3.0]);
+    assert_eq!(l.max_range, Some(30.0));
+}
+
+fn write(path: &Path, bytes: &[u8]) -> PathBuf {
+    std::fs::write(path, bytes).unwrap();
+    path.to_path_buf()
+}
+
+fn refuse(path: &Path) -> BagError {
+    let e = replay_bag(
+        path,
+        &BagTopics::default(),
+        &committed_settings(),
+        &ReplayOptions::default(),
+    )
+    .err()
+    .expect("refused");
+    let ReplayError::Bag(e) = e else {
+        panic!("expected a bag error, got {e}");
+    };
+    let message = e.to_string();
+    assert!(
+        message.starts_with(&path.display().to_string()),
+        "names the file: {message}"
+    );
+    e
+}
+
+fn container_reason(e: &BagError) -> &str {
+    match e {
+        BagError::Container { reason, .. } => reason,
+        other => panic!("expected a container error, got {other}"),
+    }
+}
+
+/// A small readable bag: mounting, odometry, two scans, in two chunks.
+fn small_bag() -> Vec<u8> {
+    let mut out = BagWriter::new(600);
+    out.ros_connections();
+    let t = Timestamp;
+    out.message(
+        "/tf_static",
+        t(0),
+        &transforms_payload(t(0), &[("base_link", "laser", Pose2d::IDENTITY)]),
+    );
+    out.message(
+        "/odom",
+        t(1_000_000),
+        &odometry_payload(t(1_000_000), &Pose2d::IDENTITY, 0.0, 0.0),
+    );
+    for i in 0..2 {
+        let scan = tiny_scan(vec![2.0; 10], t(1_100_000 + i));
+        out.message("/scan", scan.ipc_timestamp, &scan_payload(&scan, 0.1, 30.0));
+    }
+    let bytes = out.finish();
+    assert!(bytes.len() > 4096 + 600, "{}", bytes.len());
+    bytes
+}
+
+#[test]
+fn truncated_unindexed_corrupt_and_foreign_files_are_refused_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = small_bag();
+    // The bag itself opens (so what is refused below is refused for what was done to it).
+    let good = write(&dir.path().join("good.bag"), &bytes);
+    assert_eq!(records(&good).0.len(), 3);
+
+    let index_pos = u64::from_le_bytes(bytes[INDEX_POS_AT..][..8].try_into().unwrap()) as usize;
+    assert!(index_pos > FIRST_CHUNK + 600 && index_pos < bytes.len());
+
+    // Cut in its chunks (as a copy that stopped, or a recorder that was killed).
+    let cut = write(&dir.path().join("cut.bag"), &bytes[..index_pos - 50]);
+    let e = refuse(&cut);
+    assert!(container_reason(&e).contains("truncated"), "{e}");
+
+    // Cut in its index: the last chunk info record is incomplete.
+    let short = write(&dir.path().join("short.bag"), &bytes[..bytes.len() - 10]);
+    let e = refuse(&short);
+    assert!(container_reason(&e).contains("its index"), "{e}");
+
+    // Never closed: `rosbag record` leaves index_pos at 0 until it closes the bag.
+    let mut open = bytes.clone();
+    open[INDEX_POS_AT..][..8].copy_from_slice(&0u64.to_le_bytes());
+    let open = write(&dir.path().join("open.bag"), &open);
+    let e = refuse(&open);
+    assert!(container_reason(&e).contains("rosbag reindex"), "{e}");
+    // An index said to start inside the bag header record.
+    let mut inside = bytes.clone();
+    inside[INDEX_POS_AT..][..8].copy_from_slice(&100u64.to_le_bytes());
+    let inside = write(&dir.path().join("inside.bag"), &inside);
+    let e = refuse(&inside);
+    let end = format!("header's own end at byte {FIRST_CHUNK}");
+    assert!(container_reason(&e).contains(&end), "{e}");
+
+    // Garbage over the first chunk.
+    let mut garbled = bytes.clone();
+    for b in &mut garbled[FIRST_CHUNK..FIRST_CHUNK + 200] {
+        *b = 0xA5;
+    }
+    let garbled = write(&dir.path().join("garbled.bag"), &garbled);
+    let e = refuse(&garbled);
+    let at = format!("chunk at byte {FIRST_CHUNK}");
+    assert!(container_reason(&e).contains(&at), "{e}");
+
+    // A CARMEN log given as a bag.
+    let clf = write(
+        &dir.path().join("log.bag"),
+        b"ODOM 0 0 0 0 0 0 1.0 h 0\nFLASER 1 1.0 0 0 0 0 0 0 1.0 h 0\n",
+    );
+    let e = refuse(&clf);
+    assert!(container_reason(&e).contains("#ROSBAG V2.0"), "{e}");
+
+    // An older bag format, and an empty file.
+    let old = write(&dir.path().join("old.bag"), b"#ROSRECORD V1.2\n\0\0\0\0");
+    let e = refuse(&old);
+    assert!(container_reason(&e).contains("#ROSRECORD V1.2"), "{e}");
+    let empty = write(&dir.path().join("empty.bag"), b"");
+    container_reason(&refuse(&empty));
+
+    // A file that does not exist.
+    assert!(matches!(
+        refuse(&dir.path().join("absent.bag")),
+        BagError::Io { .. }
+    ));
+}
+
+#[test]
+fn a_topic_of_another_type_is_refused_naming_both_types() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = Timestamp(1_000_000);
+
+    // /scan carries point clouds.
+    let typed = dir.path().join("typed.bag");
+    let mut out = BagWriter::new(1 << 20);
+    out.connect(
+        "/scan",
+        "sensor_msgs/PointCloud2",
+        "1158d486dd51d683ce2f1be655c3c181",
+    );
+    out.connect("/odom", ODOMETRY, ODOMETRY_MD5);
+    out.message(
+        "/odom",
+        t,
+        &odometry_payload(t, &Pose2d::IDENTITY, 0.0, 0.0),
+    );
+    out.message("/scan", t, b"a point cloud");
+    out.write(&typed);
+    let e = refuse(&typed);
+    assert!(
+        matches!(&e, BagError::Topic { topic, .. } if topic == "/scan"),
+        "{e}"
+    );
+    let message = e.to_string();
+    assert!(
+        message.contains("`sensor_msgs/PointCloud2`")
+            && message.contains("`sensor_msgs/LaserScan`"),
+        "{message}"
+    );
+
+    // /odom under its name but with another definition.
+    let redefined = dir.path().join("redefined.bag");
+    let mut out = BagWriter::new(1 << 20);
+    out.connect("/scan", LASER_SCAN, LASER_SCAN_MD5);
+    out.connect("/odom", ODOMETRY, "0123456789abcdef0123456789abcdef");
+    out.message(
+        "/odom",
+        t,
+        &odometry_payload(t, &Pose2d::IDENTITY, 0.0, 0.0),
+    );
+    out.write(&redefined);
+    let e = refuse(&redefined);
+    assert!(
+        matches!(&e, BagError::Topic { topic, .. } if topic == "/odom"),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("0123456789abcdef0123456789abcdef"),
+        "{e}"
+    );
+
+    // No odometry at all.
+    let no_odom = dir.path().join("no_odom.bag");
+    let mut out = BagWriter::new(1 << 20);
+    out.ros_connections();
+    let scan = tiny_scan(vec![1.0], t);
+    out.message("/scan", t, &scan_payload(&scan, 0.1, 30.0));
+    out.write(&no_odom);
+    let e = refuse(&no_odom);
+    assert!(
+        matches!(&e, BagError::MissingTopic { topic, present, .. } if topic == "/odom" && present == "/scan"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_scan_with_a_bad_length_is_refused_naming_topic_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad_length.bag");
+    let mut out = BagWriter::new(1 << 20);
+    out.ros_connections();
+    let t = Timestamp(1_000_000);
+    out.message(
+        "/odom",
+        t,
+        &odometry_payload(t, &Pose2d::IDENTITY, 0.0, 0.0),
+    );
+    let scan = tiny_scan(vec![2.0; 10], Timestamp(1_100_000));
+    let mut bad = scan_payload(&scan, 0.1, 30.0);
+    // The ranges' count sits after the header (seq, stamp, "laser": 21 bytes) and the seven
+    // floats: claim 1000 readings where there are 10.
+    let count_at = 21 + 28;
+    assert_eq!(bad[count_at..count_at + 4], 10u32.to_le_bytes());
+    bad[count_at..count_at + 4].copy_from_slice(&1000u32.to_le_bytes());
+    out.message("/scan", scan.ipc_timestamp, &bad);
+    out.write(&path);
+
+    let e = refuse(&path);
+    match &e {
+        BagError::Message {
+            topic,
+            index,
+            field,
+            ..
+        } => {
+            assert_eq!(topic, "/scan");
+            assert_eq!(field, "ranges");
+            assert_eq!(*index, 2, "the second message of the bag");
+        }
+        other => panic!("expected a message error, got {other}"),
+    }
+    assert!(e.to_string().contains("length 1000"), "{e}");
+
+    // Skipping bad messages instead: counted, and here nothing is left to map.
+    let options = ReplayOptions {
+        skip_bad_lines: true,
+        ..ReplayOptions::default()
+    };
+    let err = replay_bag(
+        &path,
+        &BagTopics::default(),
+        &committed_settings(),
+        &options,
+    )
+    .err()
+    .expect("no readings left");
+    assert!(
+        matches!(&err, ReplayError::NoReadings { wanted, .. } if wanted.contains("/scan") && wanted.contains(LASER_SCAN)),
+        "{err}"
+    );
+    // Through the map command, the error keeps its type.
+    let err = run_map_bag(
+        &path,
+        &BagTopics::default(),
+        &dir.path().join("out"),
+        &committed_settings(),
+        &ReplayOptions::default(),
+    )
+    .err()
+    .expect("refused");
+    assert!(matches!(
+        err,
+        MapCommandError::Replay(ReplayError::Bag(BagError::Message { .. }))
+    ));
+}
