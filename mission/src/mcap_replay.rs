@@ -36,7 +36,7 @@ use crate::ros_replay::{
 use crate::settings::Settings;
 use std::cell::Cell;
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 use std::rc::Rc;
 
@@ -229,6 +229,140 @@ fn container_error(file: &str, e: mcap::McapError) -> McapError {
     }
 }
 
+/// How the `mcap` crate reads a file of `len` bytes: no record longer than the file. Without
+/// a limit (its default) the crate sizes its buffer from a record's or a chunk's length field
+/// before reading the bytes, so a corrupt length in a small file (a channel record whose length
+/// field says 2.7 TB in a 1109-byte file, found by the `mcap_replay` fuzz target) aborted the
+/// process on a failed allocation instead of giving an error. No record of a well-formed file
+/// is longer than the file, so nothing readable is refused.
+fn read_options(len: u64) -> mcap::sans_io::LinearReaderOptions {
+    mcap::sans_io::LinearReaderOptions::default()
+        .with_record_length_limit(usize::try_from(len).unwrap_or(usize::MAX))
+}
+
+/// MCAP opcodes the chunk check below reads (specification, "Records").
+const OP_FOOTER: u8 = 0x02;
+const OP_CHUNK: u8 = 0x06;
+const OP_DATA_END: u8 = 0x0F;
+
+/// Checks what the `mcap` crate (0.26) takes on trust in an uncompressed chunk: that every
+/// record inside it ends within the chunk's records (its `compressed_size`). The crate
+/// subtracts each record's length from what is left of the chunk without checking, which
+/// overflows — a panic in builds with overflow checks (the tests, the fuzzer), a wrapped count
+/// otherwise — for a chunk whose last record claims more bytes than the chunk has left (found
+/// by the `mcap_replay` fuzz target). Everything else a corrupt file can hold (lengths past
+/// the end of the file, a chunk header longer than its record, a compressed chunk) is left to
+/// the crate, which reports it: this walk stops there.
+fn check_chunks(path: &Path, file: &str) -> Result<(), McapError> {
+    let io = |source| McapError::Io {
+        file: file.to_string(),
+        source,
+    };
+    let f = BufReader::new(File::open(path).map_err(io)?);
+    let len = f.get_ref().metadata().map_err(io)?.len();
+    let mut f = Walker { f, pos: 0 };
+    // After the 8-byte magic: records of opcode, u64 length, body.
+    let mut at = 8u64;
+    loop {
+        let Some([op, l @ ..]) = f.read_at::<9>(at, len).map_err(io)? else {
+            return Ok(());
+        };
+        let Some(end) = (at + 9)
+            .checked_add(u64::from_le_bytes(l))
+            .filter(|&e| e <= len)
+        else {
+            return Ok(());
+        };
+        match op {
+            OP_CHUNK => check_chunk(&mut f, at, end, file)?,
+            OP_DATA_END | OP_FOOTER => return Ok(()),
+            _ => {}
+        }
+        at = end;
+    }
+}
+
+/// The records of the chunk record at `at` (ending at `end`) end within its records.
+fn check_chunk(f: &mut Walker, at: u64, end: u64, file: &str) -> Result<(), McapError> {
+    let io = |source| McapError::Io {
+        file: file.to_string(),
+        source,
+    };
+    // Start and end times, uncompressed size and CRC (28 bytes), then the compression's name.
+    let Some(name_len) = f.read_at::<4>(at + 9 + 28, end).map_err(io)? else {
+        return Ok(());
+    };
+    let name_len = u32::from_le_bytes(name_len);
+    if name_len != 0 {
+        // Compressed: refused by the crate's reader (this build has no decompressor).
+        return Ok(());
+    }
+    let size_at = at + 9 + 28 + 4;
+    let Some(size) = f.read_at::<8>(size_at, end).map_err(io)? else {
+        return Ok(());
+    };
+    let records_at = size_at + 8;
+    let size = u64::from_le_bytes(size);
+    if size > end - records_at {
+        // The crate refuses a chunk whose records do not fit it.
+        return Ok(());
+    }
+    let records_end = records_at + size;
+    let mut p = records_at;
+    while p < records_end {
+        let past = |what: String| McapError::Container {
+            file: file.to_string(),
+            reason: format!(
+                "the chunk at byte {at}: {what}, past the end of its records at byte {records_end}"
+            ),
+        };
+        let Some([_, l @ ..]) = f.read_at::<9>(p, records_end).map_err(io)? else {
+            return Err(past(format!("the record header at byte {p} runs")));
+        };
+        let record_len = u64::from_le_bytes(l);
+        match (p + 9)
+            .checked_add(record_len)
+            .filter(|&e| e <= records_end)
+        {
+            Some(next) => p = next,
+            None => {
+                return Err(past(format!(
+                    "the record at byte {p} claims {record_len} bytes"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A file read forward from known offsets: a seek within the buffer keeps the buffer (a
+/// recording of thousands of messages is walked one record header at a time).
+struct Walker {
+    f: BufReader<File>,
+    /// Where the next byte read comes from.
+    pos: u64,
+}
+
+impl Walker {
+    /// `N` bytes at `at`, `None` if they do not end by `end` (the caller's bound, within the
+    /// file).
+    fn read_at<const N: usize>(&mut self, at: u64, end: u64) -> std::io::Result<Option<[u8; N]>> {
+        if at.checked_add(N as u64).is_none_or(|e| e > end) {
+            return Ok(None);
+        }
+        match i64::try_from(at.wrapping_sub(self.pos)) {
+            Ok(delta) if at >= self.pos => self.f.seek_relative(delta)?,
+            _ => {
+                self.f.seek(SeekFrom::Start(at))?;
+            }
+        }
+        let mut b = [0u8; N];
+        self.f.read_exact(&mut b)?;
+        self.pos = at + N as u64;
+        Ok(Some(b))
+    }
+}
+
 /// A channel must carry CDR messages of the type its topic's role reads.
 impl ChannelType for mcap::Channel<'_> {
     fn type_problem(&self, role: Role) -> Option<String> {
@@ -266,10 +400,13 @@ impl RosMessages for McapFile {
     const LASER_SCAN: &'static str = LASER_SCAN;
 
     fn open(path: &Path, file: &str) -> Result<Self, McapError> {
-        let f = File::open(path).map_err(|source| McapError::Io {
+        let io = |source| McapError::Io {
             file: file.to_string(),
             source,
-        })?;
+        };
+        check_chunks(path, file)?;
+        let f = File::open(path).map_err(io)?;
+        let len = f.metadata().map_err(io)?.len();
         let read = Rc::new(Cell::new(0));
         let reader = Counting {
             inner: BufReader::with_capacity(1 << 16, f),
@@ -277,7 +414,7 @@ impl RosMessages for McapFile {
         };
         Ok(McapFile {
             file: file.to_string(),
-            messages: mcap::io::MessageReader::new(reader),
+            messages: mcap::io::MessageReader::new_with_options(reader, read_options(len)),
             bytes_read: read,
             current: None,
         })
@@ -467,6 +604,88 @@ mod tests {
         // One byte short: the last covariance entry is reported.
         let e = decode_odometry(&w.0[..w.0.len() - 1]).unwrap_err();
         assert_eq!(e.field, "twist.covariance");
+    }
+
+    #[test]
+    fn a_record_longer_than_the_file_is_an_error_not_an_allocation() {
+        // Magic, a header record (profile "ros2", library ""), then a channel record whose
+        // length field claims 1 TiB: the `mcap` crate's default reader grows its buffer to
+        // the claimed length first, and the process aborted on the failed allocation.
+        let mut bytes = b"\x89MCAP0\r\n".to_vec();
+        bytes.push(0x01);
+        bytes.extend(12u64.to_le_bytes());
+        bytes.extend(4u32.to_le_bytes());
+        bytes.extend(b"ros2");
+        bytes.extend(0u32.to_le_bytes());
+        bytes.push(0x04);
+        bytes.extend((1u64 << 40).to_le_bytes());
+        bytes.extend([0u8; 40]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("long-record.mcap");
+        std::fs::write(&path, &bytes).unwrap();
+        let file = path.display().to_string();
+        let mut m = McapFile::open(&path, &file).unwrap();
+        let e = match m.next_message() {
+            Some(Err(e)) => e,
+            Some(Ok(_)) => panic!("a message from a file without one"),
+            None => panic!("the corrupt record is not reported"),
+        };
+        // Refused for its length (not for a header this test got wrong), naming the file.
+        assert!(
+            matches!(&e, McapError::Container { reason, .. }
+                if reason.contains("opcode 04 length exceeds limit") && reason.contains("1099511627776")),
+            "{e}"
+        );
+        assert!(e.to_string().starts_with(&file), "{e}");
+    }
+
+    #[test]
+    fn a_record_past_its_chunk_is_refused_not_subtracted() {
+        // Magic, a header record, then an uncompressed chunk of 30 bytes of records whose one
+        // record (a schema) claims 40: the `mcap` crate subtracted 49 from 30 (a panic with
+        // overflow checks). Then the data end and footer, so only the chunk is wrong.
+        let mut bytes = b"\x89MCAP0\r\n".to_vec();
+        let record = |bytes: &mut Vec<u8>, op: u8, body: &[u8]| {
+            bytes.push(op);
+            bytes.extend((body.len() as u64).to_le_bytes());
+            bytes.extend(body);
+        };
+        record(
+            &mut bytes,
+            0x01,
+            &[4, 0, 0, 0, b'r', b'o', b's', b'2', 0, 0, 0, 0],
+        );
+        let mut chunk = vec![0u8; 28];
+        chunk.extend(0u32.to_le_bytes()); // compression: none
+        chunk.extend(30u64.to_le_bytes()); // records: 30 bytes
+        chunk.push(0x03);
+        chunk.extend(40u64.to_le_bytes());
+        chunk.extend([0u8; 21]);
+        let chunk_at = bytes.len();
+        record(&mut bytes, 0x06, &chunk);
+        record(&mut bytes, 0x0F, &[0; 4]);
+        record(&mut bytes, 0x02, &[0; 20]);
+        bytes.extend(b"\x89MCAP0\r\n");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("long-chunk-record.mcap");
+        std::fs::write(&path, &bytes).unwrap();
+        let file = path.display().to_string();
+        let e = McapFile::open(&path, &file).err().expect("refused");
+        let records_at = chunk_at + 9 + 28 + 4 + 8;
+        let expected = format!(
+            "the chunk at byte {chunk_at}: the record at byte {records_at} claims 40 bytes, past the end of its records at byte {}",
+            records_at + 30
+        );
+        assert!(
+            matches!(&e, McapError::Container { reason, .. } if *reason == expected),
+            "{e}"
+        );
+        assert!(e.to_string().starts_with(&file), "{e}");
+        // The same chunk with a record that fits opens.
+        let fits = records_at + 1;
+        bytes[fits..fits + 8].copy_from_slice(&21u64.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(McapFile::open(&path, &file).is_ok());
     }
 
     #[test]

@@ -62,8 +62,9 @@ pub use crate::codec_fuzz::rplidar::rplidar;
 /// `fuzz/corpus/<name>/` replay this body.
 /// The device codec bodies live in `codec_fuzz`, one file per codec.
 pub use crate::codec_fuzz::velodyne_vlp16::velodyne_vlp16;
+pub use crate::replay_fuzz::{mcap_replay::mcap_replay, rosbag_replay::rosbag_replay};
 
-pub const TARGETS: [(&str, Body); 15] = [
+pub const TARGETS: [(&str, Body); 17] = [
     ("carmen_reader", carmen_reader),
     ("world_file", world_file),
     ("relations", relations),
@@ -79,6 +80,8 @@ pub const TARGETS: [(&str, Body); 15] = [
     ("kobuki", kobuki),
     ("rplidar", rplidar),
     ("velodyne_vlp16", velodyne_vlp16),
+    ("mcap_replay", mcap_replay),
+    ("rosbag_replay", rosbag_replay),
 ];
 
 // ---------------------------------------------------------------------------------------------

@@ -5,6 +5,9 @@ use std::path::PathBuf;
 /// The bodies of the fuzz targets in `fuzz/`, shared with the corpus replay test.
 pub mod codec_fuzz;
 pub mod fuzz_bodies;
+/// In-memory writers of ROS 2 MCAP files and ROS 1 bags (tests, fuzz bodies, seeds).
+pub mod recordings;
+pub mod replay_fuzz;
 
 /// A file of the shared real data, `../shared/data/slam/<rel>` from the workspace root. Panics
 /// with a clear message when it is missing: these tests must not silently skip.

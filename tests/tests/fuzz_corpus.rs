@@ -8,11 +8,23 @@
 #![allow(clippy::indexing_slicing, clippy::panic, clippy::expect_used)]
 
 use contextslam_core::tile_arena::TILE_CELLS;
+use contextslam_mission::carmen::LaserRecord;
 use contextslam_mission::context_map_file::{
     MAX_PAYLOAD, SavedAisle, SavedLandmark, SavedMap, SavedProduct, SavedTile,
 };
+use contextslam_mission::log_replay::{RecordSource, ReplayError, ReplayOptions, ReplayOutput};
+use contextslam_mission::mcap_replay::{McapFile, replay_mcap};
+use contextslam_mission::pose2d::Pose2d;
+use contextslam_mission::ros_replay::{RosMessages, RosRecords, RosTopics};
+use contextslam_mission::rosbag_replay::{BagFile, replay_bag};
+use contextslam_mission::settings::Settings;
+use contextslam_mission::timestamp::Timestamp;
 use contextslam_tests::committed_settings;
 use contextslam_tests::fuzz_bodies::{self, TARGETS, map_frame};
+use contextslam_tests::recordings::{ros1, ros2};
+use contextslam_tests::replay_fuzz::mcap_replay::Mcap;
+use contextslam_tests::replay_fuzz::rosbag_replay::Bag;
+use contextslam_tests::replay_fuzz::{MAX_INPUT, interpolates};
 use std::path::{Path, PathBuf};
 
 /// Runs `body` on every file of `fuzz/corpus/<target>/`, naming the file that fails.
@@ -63,6 +75,8 @@ fn every_target_has_a_replay_test() {
         "kobuki",
         "rplidar",
         "velodyne_vlp16",
+        "mcap_replay",
+        "rosbag_replay",
     ];
     assert_eq!(names, tested);
     // And one fuzz target file per entry, so `cargo fuzz run <name>` exists.
@@ -372,4 +386,343 @@ fn replay_deliberation() {
 #[test]
 fn replay_command_gate() {
     replay("command_gate", fuzz_bodies::command_gate);
+}
+
+#[test]
+fn replay_mcap_replay() {
+    replay("mcap_replay", fuzz_bodies::mcap_replay);
+}
+
+#[test]
+fn replay_rosbag_replay() {
+    replay("rosbag_replay", fuzz_bodies::rosbag_replay);
+}
+
+/// Some committed input of each ROS target, read as a structured recording, is built into a
+/// file that replays with interpolated odometry: the corpora reach the end of the file path.
+#[test]
+fn the_replay_corpora_reach_an_interpolated_replay() {
+    let reaching = |target: &str, interpolates: fn(&[u8]) -> bool| {
+        let dir = corpus(target);
+        std::fs::read_dir(&dir)
+            .expect("the corpus folder")
+            .map(|e| std::fs::read(e.expect("an entry").path()).expect("a corpus file"))
+            .filter(|data| interpolates(data))
+            .count()
+    };
+    let mcap = reaching("mcap_replay", interpolates::<Mcap>);
+    let bag = reaching("rosbag_replay", interpolates::<Bag>);
+    assert!(
+        mcap > 0 && bag > 0,
+        "mcap_replay {mcap}, rosbag_replay {bag}"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// The `mcap_replay` and `rosbag_replay` seeds
+// ---------------------------------------------------------------------------------------------
+
+fn corpus(target: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fuzz/corpus")
+        .join(target)
+}
+
+/// A scan of `n` readings 2 m away but the second (no return), 0.1 rad apart.
+fn seed_scan(n: usize, t: Timestamp) -> LaserRecord {
+    let mut ranges = vec![2.0; n];
+    if n > 1 {
+        ranges[1] = f32::INFINITY;
+    }
+    LaserRecord {
+        line: 0,
+        ranges,
+        angle_min: -0.5,
+        angle_increment: 0.1,
+        max_range: None,
+        laser_offset: Pose2d::IDENTITY,
+        odometry: Pose2d::IDENTITY,
+        ipc_timestamp: t,
+        logger_timestamp: 0.0,
+    }
+}
+
+/// The messages of a small valid recording, in order: the mounting, a scan before any
+/// odometry, then odometry and scans alternating (scans stamped between the odometry around
+/// them, so the replay interpolates), the robot moving 5 cm and 0.02 rad a step.
+fn seed_messages(steps: usize) -> Vec<(&'static str, Timestamp, Kind)> {
+    let t = |ms: i64| Timestamp(1_000_000 + ms * 1000);
+    let mut m = vec![
+        ("/tf_static", t(0), Kind::Mounting),
+        ("/scan", t(10), Kind::Scan),
+    ];
+    for i in 0..steps as i64 {
+        m.push(("/odom", t(100 * i + 50), Kind::Odometry(i)));
+        m.push(("/scan", t(100 * i + 100), Kind::Scan));
+    }
+    m.push((
+        "/odom",
+        t(100 * steps as i64 + 50),
+        Kind::Odometry(steps as i64),
+    ));
+    m
+}
+
+#[derive(Clone, Copy)]
+enum Kind {
+    Mounting,
+    Scan,
+    Odometry(i64),
+}
+
+const MOUNT: Pose2d = Pose2d::new(0.2, 0.0, 0.0);
+
+fn odometry_at(i: i64) -> Pose2d {
+    Pose2d::new(0.05 * i as f64, 0.0, 0.02 * i as f64)
+}
+
+fn mcap_recording(steps: usize, big_endian: bool) -> Vec<u8> {
+    let mut out = ros2::Recording::new();
+    out.ros_channels();
+    for (topic, t, kind) in seed_messages(steps) {
+        let data = match kind {
+            Kind::Mounting => ros2::tf_message(t, &[("base_link", "laser", MOUNT)], big_endian),
+            Kind::Scan => ros2::laser_scan(&seed_scan(8, t), 0.1, 30.0, big_endian),
+            Kind::Odometry(i) => ros2::odometry(t, &odometry_at(i), 0.5, 0.2, big_endian),
+        };
+        out.message(topic, t, &data);
+    }
+    out.finish()
+}
+
+fn bag_recording(steps: usize, chunk_bytes: usize) -> Vec<u8> {
+    let mut out = ros1::BagWriter::new(chunk_bytes);
+    out.ros_connections();
+    for (topic, t, kind) in seed_messages(steps) {
+        let data = match kind {
+            Kind::Mounting => ros1::transforms_payload(t, &[("base_link", "laser", MOUNT)]),
+            Kind::Scan => ros1::scan_payload(&seed_scan(8, t), 0.1, 30.0),
+            Kind::Odometry(i) => ros1::odometry_payload(t, &odometry_at(i), 0.5, 0.2),
+        };
+        out.message(topic, t, &data);
+    }
+    out.finish()
+}
+
+/// Cut, flipped and lengthened copies of a valid file, by name.
+fn damaged(name: &str, bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
+    let n = bytes.len();
+    let mut out = vec![
+        (format!("cut-half-{name}"), bytes[..n / 2].to_vec()),
+        (format!("cut-last-byte-{name}"), bytes[..n - 1].to_vec()),
+        (format!("cut-at-16-{name}"), bytes[..16].to_vec()),
+    ];
+    for at in [n / 3, 2 * n / 3, n - 20] {
+        let mut b = bytes.to_vec();
+        b[at] ^= 0x5A;
+        out.push((format!("flip-at-{at}-{name}"), b));
+    }
+    let mut b = bytes.to_vec();
+    b.push(0);
+    out.push((format!("trailing-byte-{name}"), b));
+    out
+}
+
+/// The `mcap_replay` seeds: valid recordings in both byte orders (the mounting, a scan
+/// before any odometry, scans between odometry), one with a scan whose count claims 1000
+/// readings, one without odometry, one with `/scan` of another type; cut and flipped
+/// copies; bare CDR payloads of each message (for the decoders); a non-MCAP file.
+fn mcap_seeds() -> Vec<(String, Vec<u8>)> {
+    let le = mcap_recording(3, false);
+    let mut out = vec![
+        ("valid-little-endian.mcap".to_owned(), le.clone()),
+        ("valid-big-endian.mcap".to_owned(), mcap_recording(3, true)),
+    ];
+    out.extend(damaged("little-endian.mcap", &le));
+
+    let t = Timestamp(1_000_000);
+    let scan = ros2::laser_scan(&seed_scan(10, t), 0.1, 30.0, false);
+    let mut long = scan.clone();
+    // The count after the header (20 bytes) and seven floats.
+    long[4 + 20 + 28..4 + 20 + 32].copy_from_slice(&1000u32.to_le_bytes());
+    let odom = ros2::odometry(t, &Pose2d::new(1.0, 2.0, 0.5), 0.1, 0.0, false);
+    let mut bad = ros2::Recording::new();
+    bad.ros_channels();
+    bad.message("/odom", t, &odom);
+    bad.message("/scan", t, &long);
+    out.push(("scan-count-1000.mcap".into(), bad.finish()));
+
+    let mut no_odom = ros2::Recording::new();
+    no_odom.ros_channels();
+    no_odom.message("/scan", t, &scan);
+    out.push(("no-odometry.mcap".into(), no_odom.finish()));
+
+    let mut typed = ros2::Recording::new();
+    typed.channel("/scan", "sensor_msgs/msg/PointCloud2", "cdr");
+    typed.channel("/odom", "nav_msgs/msg/Odometry", "json");
+    typed.message("/odom", t, b"{}");
+    typed.message("/scan", t, &[0, 1, 0, 0]);
+    out.push(("foreign-types.mcap".into(), typed.finish()));
+
+    let tf = ros2::tf_message(
+        t,
+        &[("base_link", "mount", MOUNT), ("mount", "laser", MOUNT)],
+        true,
+    );
+    out.extend([
+        ("payload-scan.cdr".to_owned(), scan),
+        ("payload-scan-count-1000.cdr".to_owned(), long),
+        ("payload-odometry.cdr".to_owned(), odom),
+        ("payload-tf-big-endian.cdr".to_owned(), tf),
+        (
+            "payload-tf-count-max.cdr".to_owned(),
+            vec![0, 1, 0, 0, 0xff, 0xff, 0xff, 0xff],
+        ),
+        (
+            "foreign-carmen.mcap".to_owned(),
+            b"ODOM 0 0 0 0 0 0 1.0 h 0\nFLASER 1 1.0 0 0 0 0 0 0 1.0 h 0\n".to_vec(),
+        ),
+    ]);
+    out
+}
+
+/// The `rosbag_replay` seeds: valid bags in one chunk and in one chunk a message, one with a
+/// scan whose count claims 1000 readings, one without odometry; a bag never closed
+/// (`index_pos` 0), one whose index is said to start inside its header, one whose header
+/// counts a chunk its index does not list; cut and flipped copies; bare ROS 1 payloads (for
+/// the decoders); an old-format header and a non-bag file.
+fn bag_seeds() -> Vec<(String, Vec<u8>)> {
+    let one_chunk = bag_recording(3, 1 << 20);
+    let mut out = vec![
+        ("valid-one-chunk.bag".to_owned(), one_chunk.clone()),
+        (
+            "valid-chunk-per-message.bag".to_owned(),
+            bag_recording(3, 1),
+        ),
+    ];
+    out.extend(damaged("one-chunk.bag", &one_chunk));
+    let index_pos = |b: &mut Vec<u8>, v: u64| {
+        b[ros1::INDEX_POS_AT..][..8].copy_from_slice(&v.to_le_bytes());
+    };
+    let mut open = one_chunk.clone();
+    index_pos(&mut open, 0);
+    out.push(("index-pos-0.bag".into(), open));
+    let mut inside = one_chunk.clone();
+    index_pos(&mut inside, 100);
+    out.push(("index-pos-in-header.bag".into(), inside));
+    let mut beyond = one_chunk.clone();
+    index_pos(&mut beyond, u64::MAX);
+    out.push(("index-pos-u64-max.bag".into(), beyond));
+
+    let t = Timestamp(1_000_000);
+    let scan = ros1::scan_payload(&seed_scan(10, t), 0.1, 30.0);
+    let mut long = scan.clone();
+    // The count after the header (seq, stamp, "laser": 21 bytes) and seven floats.
+    long[21 + 28..21 + 32].copy_from_slice(&1000u32.to_le_bytes());
+    let odom = ros1::odometry_payload(t, &Pose2d::new(1.0, 2.0, 0.5), 0.1, 0.0);
+    let mut bad = ros1::BagWriter::new(1 << 20);
+    bad.ros_connections();
+    bad.message("/odom", t, &odom);
+    bad.message("/scan", t, &long);
+    out.push(("scan-count-1000.bag".into(), bad.finish()));
+    let mut no_odom = ros1::BagWriter::new(1 << 20);
+    no_odom.ros_connections();
+    no_odom.message("/scan", t, &scan);
+    out.push(("no-odometry.bag".into(), no_odom.finish()));
+
+    let tf = ros1::transforms_payload(
+        t,
+        &[("base_link", "mount", MOUNT), ("mount", "laser", MOUNT)],
+    );
+    let mut trailing = odom.clone();
+    trailing.push(0);
+    out.extend([
+        ("payload-scan.ros1".to_owned(), scan),
+        ("payload-scan-count-1000.ros1".to_owned(), long),
+        ("payload-odometry.ros1".to_owned(), odom),
+        ("payload-odometry-trailing-byte.ros1".to_owned(), trailing),
+        ("payload-tf.ros1".to_owned(), tf),
+        (
+            "foreign-rosrecord-1.2.bag".to_owned(),
+            b"#ROSRECORD V1.2\n\0\0\0\0".to_vec(),
+        ),
+        (
+            "foreign-carmen.bag".to_owned(),
+            b"ODOM 0 0 0 0 0 0 1.0 h 0\nFLASER 1 1.0 0 0 0 0 0 0 1.0 h 0\n".to_vec(),
+        ),
+    ]);
+    out
+}
+
+/// The valid seeds of both targets open and give every odometry message and every scan
+/// after the first odometry as a record, the scans' odometry interpolated; the seeds that
+/// are bad in one place are refused there. So the committed corpora keep reaching the
+/// decoders and the interpolation, not only the container's errors.
+#[test]
+fn committed_replay_seeds_reach_records_and_their_errors() {
+    committed_seeds_of::<McapFile>("mcap_replay", "mcap", replay_mcap);
+    committed_seeds_of::<BagFile>("rosbag_replay", "bag", replay_bag);
+}
+
+type Replay = fn(&Path, &RosTopics, &Settings, &ReplayOptions) -> Result<ReplayOutput, ReplayError>;
+
+/// The checks of [`committed_replay_seeds_reach_records_and_their_errors`] for one target:
+/// each of its valid seeds (three odometry steps) gives 7 records and replays with its 3
+/// scans interpolated; its scan whose count claims 1000 readings is refused naming `ranges`.
+fn committed_seeds_of<M: RosMessages>(target: &str, ext: &str, replay: Replay) {
+    let topics = RosTopics::default();
+    let settings = committed_settings();
+    let options = ReplayOptions::default();
+    let dir = corpus(target);
+    let valid: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("the corpus folder")
+        .map(|e| e.expect("an entry").path())
+        .filter(|p| {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
+            name.is_some_and(|n| n.starts_with("valid-") && n.ends_with(ext))
+        })
+        .collect();
+    assert_eq!(valid.len(), 2, "{valid:?}");
+    for path in &valid {
+        let mut r = RosRecords::<M>::open(path, &topics).expect("opens");
+        let mut n = 0;
+        while let Some(record) = r.next_record() {
+            record.expect("a record");
+            n += 1;
+        }
+        assert_eq!(n, 7, "{}", path.display());
+        let out = replay(path, &topics, &settings, &options).expect("replays");
+        let sync = (out.trajectory.len(), out.odometry_sync.interpolated);
+        assert_eq!(sync, (3, 3), "{}", path.display());
+    }
+    let bad = dir.join(format!("scan-count-1000.{ext}"));
+    let e = replay(&bad, &topics, &settings, &options)
+        .err()
+        .expect("refused");
+    assert!(e.to_string().contains("field `ranges`"), "{e}");
+}
+
+/// Not a check: writes the hand-made `mcap_replay` and `rosbag_replay` seeds into
+/// `fuzz/corpus/` (`cargo test -p contextslam-tests --test fuzz_corpus -- --ignored
+/// write_replay_seeds`).
+#[test]
+#[ignore = "writes the seed files; run by hand after changing the seeds"]
+fn write_replay_seeds() {
+    for (target, seeds, body) in [
+        (
+            "mcap_replay",
+            mcap_seeds(),
+            fuzz_bodies::mcap_replay as fn(&[u8]),
+        ),
+        ("rosbag_replay", bag_seeds(), fuzz_bodies::rosbag_replay),
+    ] {
+        let dir = corpus(target);
+        std::fs::create_dir_all(&dir).expect("the corpus folder");
+        for (name, bytes) in seeds {
+            // Every seed is one the body is happy with, and within its input cap.
+            assert!(bytes.len() <= MAX_INPUT, "{name}: {} bytes", bytes.len());
+            body(&bytes);
+            std::fs::write(dir.join(&name), &bytes).expect("a seed is written");
+        }
+    }
 }

@@ -1,181 +1,19 @@
 //! `contextslam map --mcap`: a real CARMEN log, converted here to a ROS 2 MCAP recording
 //! (LaserScan on /scan, Odometry on /odom, the laser's mounting on /tf_static, CDR written by
-//! this file's own encoder, alternately little- and big-endian), maps to the same trajectory as
+//! `contextslam_tests::recordings::ros2`, alternately little- and big-endian), maps to the same trajectory as
 //! the log itself; and recordings that cannot be read are refused, naming the file (and, for a
 //! bad message, its topic and field).
 
 use contextslam_mission::carmen::{CarmenReader, LaserRecord, Record};
 use contextslam_mission::log_replay::{RecordSource, ReplayError, ReplayOptions};
 use contextslam_mission::map_command::{MapCommandError, run_map, run_map_mcap};
-use contextslam_mission::mcap_replay::mcap;
 use contextslam_mission::mcap_replay::{McapError, McapRecords, McapTopics, replay_mcap};
 use contextslam_mission::pose2d::Pose2d;
 use contextslam_mission::timestamp::Timestamp;
+use contextslam_tests::recordings::ros2::{Recording, laser_scan, odometry, tf_message};
 use contextslam_tests::{committed_settings, shared_data};
-use std::collections::BTreeMap;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-/// A plain-CDR (XCDR1) writer: the 4-byte encapsulation header, then every primitive aligned to
-/// its size relative to the first byte after the header.
-struct Cdr {
-    bytes: Vec<u8>,
-    big_endian: bool,
-}
-
-impl Cdr {
-    fn new(big_endian: bool) -> Self {
-        Cdr {
-            bytes: vec![0, u8::from(!big_endian), 0, 0],
-            big_endian,
-        }
-    }
-    fn put<const N: usize>(&mut self, mut le: [u8; N]) {
-        while !(self.bytes.len() - 4).is_multiple_of(N) {
-            self.bytes.push(0);
-        }
-        if self.big_endian {
-            le.reverse();
-        }
-        self.bytes.extend(le);
-    }
-    fn u32(&mut self, v: u32) {
-        self.put(v.to_le_bytes());
-    }
-    fn i32(&mut self, v: i32) {
-        self.put(v.to_le_bytes());
-    }
-    fn f32(&mut self, v: f32) {
-        self.put(v.to_le_bytes());
-    }
-    fn f64(&mut self, v: f64) {
-        self.put(v.to_le_bytes());
-    }
-    fn string(&mut self, s: &str) {
-        self.u32(s.len() as u32 + 1);
-        self.bytes.extend(s.as_bytes());
-        self.bytes.push(0);
-    }
-    fn header(&mut self, t: Timestamp, frame: &str) {
-        self.i32(t.0.div_euclid(1_000_000) as i32);
-        self.u32((t.0.rem_euclid(1_000_000) * 1000) as u32);
-        self.string(frame);
-    }
-    /// A planar pose as position and quaternion.
-    fn pose(&mut self, p: &Pose2d) {
-        for v in [
-            p.x,
-            p.y,
-            0.0,
-            0.0,
-            0.0,
-            (p.theta / 2.0).sin(),
-            (p.theta / 2.0).cos(),
-        ] {
-            self.f64(v);
-        }
-    }
-}
-
-fn laser_scan(l: &LaserRecord, range_min: f32, range_max: f32, big_endian: bool) -> Vec<u8> {
-    let mut c = Cdr::new(big_endian);
-    c.header(l.ipc_timestamp, "laser");
-    let n = l.ranges.len();
-    c.f32(l.angle_min);
-    c.f32(l.angle_min + l.angle_increment * n.saturating_sub(1) as f32);
-    c.f32(l.angle_increment);
-    c.f32(0.0);
-    c.f32(0.0);
-    c.f32(range_min);
-    c.f32(range_max);
-    c.u32(n as u32);
-    for &r in &l.ranges {
-        c.f32(r);
-    }
-    c.u32(0);
-    c.bytes
-}
-
-fn odometry(t: Timestamp, pose: &Pose2d, tv: f64, rv: f64, big_endian: bool) -> Vec<u8> {
-    let mut c = Cdr::new(big_endian);
-    c.header(t, "odom");
-    c.string("base_link");
-    c.pose(pose);
-    for _ in 0..36 {
-        c.f64(0.0);
-    }
-    for v in [tv, 0.0, 0.0, 0.0, 0.0, rv] {
-        c.f64(v);
-    }
-    for _ in 0..36 {
-        c.f64(0.0);
-    }
-    c.bytes
-}
-
-fn tf_message(t: Timestamp, transforms: &[(&str, &str, Pose2d)], big_endian: bool) -> Vec<u8> {
-    let mut c = Cdr::new(big_endian);
-    c.u32(transforms.len() as u32);
-    for (parent, child, pose) in transforms {
-        c.header(t, parent);
-        c.string(child);
-        c.pose(pose);
-    }
-    c.bytes
-}
-
-/// An MCAP file being written: channels by topic, messages in the order given.
-struct Recording {
-    writer: mcap::Writer<BufWriter<std::fs::File>>,
-    channels: BTreeMap<String, u16>,
-    sequence: u32,
-}
-
-impl Recording {
-    fn create(path: &Path) -> Self {
-        let file = BufWriter::new(std::fs::File::create(path).unwrap());
-        let writer = mcap::WriteOptions::new()
-            .compression(None)
-            .create(file)
-            .unwrap();
-        Recording {
-            writer,
-            channels: BTreeMap::new(),
-            sequence: 0,
-        }
-    }
-    fn channel(&mut self, topic: &str, schema: &str, encoding: &str) {
-        let schema = self
-            .writer
-            .add_schema(schema, "ros2msg", b"(definition not needed by the reader)")
-            .unwrap();
-        let id = self
-            .writer
-            .add_channel(schema, topic, encoding, &BTreeMap::new())
-            .unwrap();
-        self.channels.insert(topic.to_string(), id);
-    }
-    fn ros_channels(&mut self) {
-        self.channel("/scan", "sensor_msgs/msg/LaserScan", "cdr");
-        self.channel("/odom", "nav_msgs/msg/Odometry", "cdr");
-        self.channel("/tf_static", "tf2_msgs/msg/TFMessage", "cdr");
-    }
-    fn message(&mut self, topic: &str, t: Timestamp, data: &[u8]) {
-        self.sequence += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: self.channels[topic],
-            sequence: self.sequence,
-            log_time: (t.0 * 1000) as u64,
-            publish_time: (t.0 * 1000) as u64,
-        };
-        self.writer.write_to_known_channel(&header, data).unwrap();
-    }
-    fn finish(mut self) {
-        self.writer.finish().unwrap();
-        self.writer.into_inner().flush().unwrap();
-    }
-}
 
 /// Converts a CARMEN log to an MCAP recording, every record a message in file order. Only for
 /// a log whose laser lines carry the odometry of the `ODOM` line before them (as ACES's do):
@@ -183,7 +21,7 @@ impl Recording {
 /// and the conversion is faithful only if that is what the log's line says.
 fn convert(clf: &Path, mcap_path: &Path) -> usize {
     let settings = committed_settings();
-    let mut out = Recording::create(mcap_path);
+    let mut out = Recording::new();
     out.ros_channels();
     let mut last_odometry = None;
     let mut laser_offset = None;
@@ -228,7 +66,7 @@ fn convert(clf: &Path, mcap_path: &Path) -> usize {
             Record::Param { .. } => {}
         }
     }
-    out.finish();
+    out.write(mcap_path);
     n
 }
 
@@ -291,7 +129,7 @@ fn aces_as_mcap_maps_like_the_carmen_log() {
 
 /// A tiny recording: the mounting (when given), one odometry message, a scan, more odometry.
 fn tiny(path: &Path, mounting: Option<Pose2d>, scan_first: bool) {
-    let mut out = Recording::create(path);
+    let mut out = Recording::new();
     out.ros_channels();
     if let Some(m) = mounting {
         out.message(
@@ -329,7 +167,7 @@ fn tiny(path: &Path, mounting: Option<Pose2d>, scan_first: bool) {
         Timestamp(1_500_000),
         &laser_scan(&scan, 0.1, 30.0, true),
     );
-    out.finish();
+    out.write(path);
 }
 
 fn records(path: &Path) -> (Vec<Record>, Vec<String>) {
@@ -443,10 +281,10 @@ fn corrupt_truncated_and_foreign_files_are_refused_naming_the_file() {
 
     // An MCAP whose /scan is JSON (a Foxglove-style recording, not ROS 2).
     let json = dir.path().join("json.mcap");
-    let mut out = Recording::create(&json);
+    let mut out = Recording::new();
     out.channel("/scan", "foxglove.LaserScan", "json");
     out.message("/scan", Timestamp(1), b"{}");
-    out.finish();
+    out.write(&json);
     let e = refuse(&json);
     assert!(
         matches!(&e, McapError::Topic { topic, .. } if topic == "/scan"),
@@ -456,16 +294,16 @@ fn corrupt_truncated_and_foreign_files_are_refused_naming_the_file() {
 
     // A /scan of another type.
     let typed = dir.path().join("typed.mcap");
-    let mut out = Recording::create(&typed);
+    let mut out = Recording::new();
     out.channel("/scan", "sensor_msgs/msg/PointCloud2", "cdr");
     out.message("/scan", Timestamp(1), &[0, 1, 0, 0]);
-    out.finish();
+    out.write(&typed);
     let e = refuse(&typed);
     assert!(e.to_string().contains("sensor_msgs/msg/PointCloud2"), "{e}");
 
     // No odometry at all.
     let no_odom = dir.path().join("no_odom.mcap");
-    let mut out = Recording::create(&no_odom);
+    let mut out = Recording::new();
     out.ros_channels();
     let scan = LaserRecord {
         line: 0,
@@ -479,7 +317,7 @@ fn corrupt_truncated_and_foreign_files_are_refused_naming_the_file() {
         logger_timestamp: 0.0,
     };
     out.message("/scan", Timestamp(1), &laser_scan(&scan, 0.1, 30.0, false));
-    out.finish();
+    out.write(&no_odom);
     let e = refuse(&no_odom);
     assert!(
         matches!(&e, McapError::MissingTopic { topic, present, .. } if topic == "/odom" && present == "/scan"),
@@ -538,7 +376,7 @@ fn a_compressed_file_is_refused_naming_the_compression() {
 fn a_scan_with_a_bad_length_is_refused_naming_topic_and_field() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad_length.mcap");
-    let mut out = Recording::create(&path);
+    let mut out = Recording::new();
     out.ros_channels();
     let p = Pose2d::IDENTITY;
     out.message(
@@ -564,7 +402,7 @@ fn a_scan_with_a_bad_length_is_refused_naming_topic_and_field() {
     assert_eq!(bad[count_at..count_at + 4], 10u32.to_le_bytes());
     bad[count_at..count_at + 4].copy_from_slice(&1000u32.to_le_bytes());
     out.message("/scan", Timestamp(1_100_000), &bad);
-    out.finish();
+    out.write(&path);
 
     let e = refuse(&path);
     match &e {

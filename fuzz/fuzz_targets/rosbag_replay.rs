@@ -1,0 +1,7 @@
+//! Fuzz target `rosbag_replay`: the body, and what it asserts, is
+//! `contextslam_tests::fuzz_bodies::rosbag_replay` (shared with the corpus replay test).
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| contextslam_tests::fuzz_bodies::rosbag_replay(data));
