@@ -58,7 +58,9 @@ pub struct GateLimits {
     pub odometry_timeout_us: u64,
     /// Length of the stop zone beyond the robot's radius, ahead of (or behind) it (m).
     pub stop_distance_m: f32,
-    /// Radius of the robot's footprint disc (m).
+    /// Radius of the robot's footprint disc (m). The gate lets a turn in place through beside a
+    /// touching return because a disc turning about its centre comes no closer to anything: a
+    /// base of another shape must give its circumscribed radius here.
     pub robot_radius_m: f32,
     /// Half-width of the stop zone beyond the radius, and margin of the touching disc (m).
     pub side_margin_m: f32,
@@ -161,7 +163,8 @@ impl GateReasons {
     pub const STALE_LIDAR: GateReasons = GateReasons(1 << 2);
     /// No odometry, or an odometry stamp older (or newer) than the timeout: stopped.
     pub const STALE_ODOMETRY: GateReasons = GateReasons(1 << 3);
-    /// A return in the stop zone of the motion, or touching the robot: stopped.
+    /// A return in the stop zone of the motion, touching the footprint on the side the motion
+    /// goes, or inside the footprint: stopped.
     pub const OBSTACLE: GateReasons = GateReasons(1 << 4);
     /// The request was not finite: stopped.
     pub const NON_FINITE: GateReasons = GateReasons(1 << 5);
@@ -381,16 +384,28 @@ impl CommandGate {
     }
 }
 
-/// True when a hit of `scan` (base frame) forbids moving at `linear_mps`: a hit within
-/// `radius + side_margin` of the centre (touching) forbids any motion, rotation in place
-/// included; for forward motion (`linear_mps > 0`) a hit in `x ∈ [0, radius + stop_distance]`,
-/// `|y| ≤ radius + side_margin`; for reverse motion the mirrored rectangle behind. Every hit
-/// counts, whatever its leg-detector weight: people are obstacles here too.
+/// True when a hit of `scan` (base frame) forbids moving at `linear_mps`. The footprint is
+/// the disc of `radius` about the base centre; `half_width = radius + side_margin`.
+///
+/// - A hit *inside the footprint* (`|p| < radius`: the disc model is wrong, or something rests
+///   against the robot's body) forbids any motion, rotation in place included.
+/// - A hit *touching* it (`|p| ≤ half_width`) forbids linear motion towards it: forward when
+///   `x ≥ 0`, reverse when `x ≤ 0`, whatever the turn rate. Under any `(v, ω)` the gap between
+///   the disc and a point `p` closes at `v · x / |p|` — turning moves the disc's outline only
+///   along itself — so rotation in place, and moving away from every touching hit, stay
+///   allowed: a robot that came to touch a shelf corner turns and leaves instead of freezing
+///   there for good (an earlier version forbade every motion on a touching hit, and the robot
+///   stayed wedged at the corner for its whole mission budget).
+/// - Forward motion (`linear_mps > 0`): a hit in `x ∈ [0, radius + stop_distance]`,
+///   `|y| ≤ half_width`; reverse motion: the mirrored rectangle behind.
+///
+/// Every hit counts, whatever its leg-detector weight: people are obstacles here too.
 #[must_use]
 pub fn blocked<const N: usize>(scan: &LaserScan<N>, limits: &GateLimits, linear_mps: f32) -> bool {
-    let half_width = limits.robot_radius_m + limits.side_margin_m;
-    let length = limits.robot_radius_m + limits.stop_distance_m;
-    // NaN is neither > 0 nor < 0: no rectangle, only the touching disc.
+    let radius = limits.robot_radius_m;
+    let half_width = radius + limits.side_margin_m;
+    let length = radius + limits.stop_distance_m;
+    // NaN is neither > 0 nor < 0: no direction of motion, only the footprint itself.
     let ahead = if linear_mps > 0.0 {
         1.0
     } else if linear_mps < 0.0 {
@@ -400,10 +415,13 @@ pub fn blocked<const N: usize>(scan: &LaserScan<N>, limits: &GateLimits, linear_
     };
     // Bounded by the scan's length ≤ N.
     (0..scan.len()).filter_map(|i| scan.hit_point(i)).any(|p| {
-        let touching = p[0] * p[0] + p[1] * p[1] <= half_width * half_width;
+        let r2 = p[0] * p[0] + p[1] * p[1];
+        let inside = r2 < radius * radius;
+        let touching = r2 <= half_width * half_width;
         let x = p[0] * ahead;
-        let in_zone = ahead != 0.0 && x >= 0.0 && x <= length && p[1].abs() <= half_width;
-        touching || in_zone
+        let towards = ahead != 0.0 && x >= 0.0;
+        let in_zone = towards && x <= length && p[1].abs() <= half_width;
+        inside || (towards && touching) || in_zone
     })
 }
 
@@ -783,13 +801,41 @@ mod tests {
     }
 
     #[test]
-    fn touching_return_stops_even_rotation() {
-        // Beam 18 points to the right (−90°): range 0.2 → (0.05, −0.2), |p| ≈ 0.206 ≤ 0.25.
+    fn a_hit_inside_the_footprint_stops_even_rotation() {
+        // Beam 18 points to the right (−90°): range 0.2 → (0.05, −0.2), |p| ≈ 0.206 < 0.22.
         let s = one_hit(0, BEAMS / 4, 0.2);
         let mut g = started();
         let o = step(&mut g, 100_000, tw(0.0, 1.0), &s);
         assert_eq!(o.twist, Twist::ZERO);
         assert_eq!(o.reasons, GateReasons::OBSTACLE);
+    }
+
+    #[test]
+    fn a_touching_hit_allows_turning_and_moving_away_only() {
+        let l = GateLimits::default();
+        // Beam 18, range 0.22 → (0.05, −0.22), |p| ≈ 0.226: in the touching ring, a little ahead
+        // of the centre. Forward would close the gap; turning in place or reversing does not.
+        let right = one_hit(0, BEAMS / 4, 0.22);
+        assert!(blocked(&right, &l, 0.1));
+        assert!(!blocked(&right, &l, 0.0));
+        assert!(!blocked(&right, &l, -0.1));
+        let mut g = started();
+        let o = step(&mut g, 100_000, tw(0.0, 1.0), &right);
+        assert!(!o.reasons.contains(GateReasons::OBSTACLE));
+        assert!((o.twist.angular_rps - 0.25).abs() < 1e-6, "{o:?}");
+        let mut g = started();
+        let o = step(&mut g, 100_000, tw(-0.1, 0.0), &right);
+        assert!(!o.reasons.contains(GateReasons::OBSTACLE));
+        assert!(o.twist.linear_mps < 0.0, "{o:?}");
+        // Beam 63 (135°, behind on the left), range 0.27 → about (−0.14, 0.19), |p| ≈ 0.237:
+        // touching behind, so reverse is refused and forward is free.
+        let behind = one_hit(0, 63, 0.27);
+        let p = behind.hit_point(63).unwrap();
+        let r = libm::hypotf(p[0], p[1]);
+        assert!(p[0] < 0.0 && (0.22..=0.25).contains(&r), "{p:?}");
+        assert!(blocked(&behind, &l, -0.1));
+        assert!(!blocked(&behind, &l, 0.1));
+        assert!(!blocked(&behind, &l, 0.0));
     }
 
     #[test]
@@ -942,6 +988,41 @@ mod tests {
             let q = sb.hit_point((i + BEAMS / 2) % BEAMS).unwrap();
             if q[0] <= 0.0 && q[0] >= -0.34 && q[1].abs() <= 0.25 {
                 prop_assert!(blocked(&sb, &l, -v));
+            }
+        }
+
+        /// The footprint is a disc: under any `(v, ω)` the gap to a point `p` closes at
+        /// `v · p_x / |p|`. With one hit touching the disc (or inside it), whatever the gate lets
+        /// through never closes that gap, and a turn in place is let through unless the hit is
+        /// inside the footprint.
+        #[test]
+        fn no_output_closes_the_gap_to_a_touching_hit(
+            bearing in -PI..PI,
+            gap in -0.05f32..0.03,
+            v in -0.3f32..0.5,
+            w in -1.5f32..1.5,
+            turn_only in any::<bool>(),
+        ) {
+            let l = GateLimits::default();
+            let radius = l.robot_radius_m;
+            let touching = radius + l.side_margin_m;
+            let target = [(radius + gap) * libm::cosf(bearing), (radius + gap) * libm::sinf(bearing)];
+            let g0 = geometry();
+            let (dx, dy) = (target[0] - 0.05, target[1]);
+            let a = libm::atan2f(dy, dx);
+            let i = libm::roundf((a - g0.angle_min) / g0.angle_increment) as usize % BEAMS;
+            let s = one_hit(0, i, libm::hypotf(dx, dy).max(0.03));
+            let p = s.hit_point(i).unwrap();
+            let r = libm::hypotf(p[0], p[1]);
+            prop_assume!(r <= touching);
+            let req = tw(if turn_only { 0.0 } else { v }, w);
+            let mut gate = started();
+            let o = step(&mut gate, 100_000, req, &s);
+            prop_assert!(o.twist.linear_mps * p[0] <= 0.0, "{:?} closes on {:?}", o, p);
+            if r < radius {
+                prop_assert_eq!(o.twist, Twist::ZERO);
+            } else if turn_only {
+                prop_assert!(!o.reasons.contains(GateReasons::OBSTACLE), "{:?} at {:?}", o, p);
             }
         }
     }

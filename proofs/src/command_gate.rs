@@ -46,9 +46,11 @@ pub fn scan(stamp: Timestamp, ranges: &[Option<f32>; BEAMS]) -> LaserScan<BEAMS>
 
 /// Scenes for the default limits (radius 0.22, stop distance 0.12, side margin 0.03): open;
 /// a return ahead in the stop zone (x = 0.30); ahead but beyond it (x = 1.05); behind in the
-/// zone (x = −0.28); touching the footprint on the right (0.206 m from the centre); on the
-/// left beside the zone (y = 0.40); ahead-left at the zone's corner (0.297, 0.247).
-pub const SCENES: [[Option<f32>; BEAMS]; 7] = {
+/// zone (x = −0.28); inside the footprint on the right (0.206 m from the centre); on the
+/// left beside the zone (y = 0.40); ahead-left at the zone's corner (0.297, 0.247); touching
+/// the footprint on the right, a little ahead (0.05, −0.23), 0.235 m from the centre; touching
+/// it behind on the right (−0.139, −0.189), 0.235 m.
+pub const SCENES: [[Option<f32>; BEAMS]; 9] = {
     const N: Option<f32> = None;
     [
         [N; BEAMS],
@@ -58,6 +60,8 @@ pub const SCENES: [[Option<f32>; BEAMS]; 7] = {
         [N, N, Some(0.2), N, N, N, N, N],
         [N, N, N, N, N, N, Some(0.4), N],
         [N, N, N, N, N, Some(0.35), N, N],
+        [N, N, Some(0.23), N, N, N, N, N],
+        [N, Some(0.2676), N, N, N, N, N, N],
     ]
 };
 
@@ -102,21 +106,29 @@ pub const LIMITS: [GateLimits; 3] = [
     },
 ];
 
-/// The doc of `blocked`, re-read: "a hit within `radius + side_margin` of the centre
-/// (touching) forbids any motion, rotation in place included; for forward motion
-/// (`linear_mps > 0`) a hit in `x ∈ [0, radius + stop_distance]`, `|y| ≤ radius +
-/// side_margin`; for reverse motion the mirrored rectangle behind. Every hit counts".
+/// The doc of `blocked`, re-read: "The footprint is the disc of `radius` about the base
+/// centre; `half_width = radius + side_margin`." … "A hit *inside the footprint* (`|p| <
+/// radius`" … "forbids any motion, rotation in place included." … "A hit *touching* it (`|p| ≤
+/// half_width`) forbids linear motion towards it: forward when `x ≥ 0`, reverse when `x ≤ 0`,
+/// whatever the turn rate." … "Forward motion (`linear_mps > 0`): a hit in `x ∈ [0, radius +
+/// stop_distance]`, `|y| ≤ half_width`; reverse motion: the mirrored rectangle behind." …
+/// "Every hit counts".
 pub fn stop_zone_hit(scan: &LaserScan<BEAMS>, l: &GateLimits, linear_mps: f32) -> bool {
-    let half_width = l.robot_radius_m + l.side_margin_m;
-    let length = l.robot_radius_m + l.stop_distance_m;
+    let radius = l.robot_radius_m;
+    let half_width = radius + l.side_margin_m;
+    let length = radius + l.stop_distance_m;
     let mut hit = false;
     for i in 0..BEAMS {
         if let Some(p) = scan.hit_point(i) {
-            let touching = p[0] * p[0] + p[1] * p[1] <= half_width * half_width;
+            let r2 = p[0] * p[0] + p[1] * p[1];
+            let inside = r2 < radius * radius;
+            let touching = r2 <= half_width * half_width;
+            let forward = linear_mps > 0.0 && p[0] >= 0.0;
+            let reverse = linear_mps < 0.0 && -p[0] >= 0.0;
             let beside_ok = libm::fabsf(p[1]) <= half_width;
-            let ahead = linear_mps > 0.0 && p[0] >= 0.0 && p[0] <= length && beside_ok;
-            let behind = linear_mps < 0.0 && -p[0] >= 0.0 && -p[0] <= length && beside_ok;
-            hit |= touching || ahead || behind;
+            let ahead = forward && p[0] <= length && beside_ok;
+            let behind = reverse && -p[0] <= length && beside_ok;
+            hit |= inside || ((forward || reverse) && touching) || ahead || behind;
         }
     }
     hit
@@ -401,8 +413,8 @@ pub const STOP_ANGULAR: [f32; 3] = [0.0, f32::NAN, 1.0];
 /// Domain: default limits; the gate moving forward, backward or standing (two warm-up calls);
 /// then one call 200 ms later (or 100 ms *earlier*: the clock backwards) with a request from
 /// [`STOP_LINEAR`] × [`STOP_ANGULAR`], lidar and odometry stamps from [`STAMP_OFFSETS`], and no
-/// scan or one of the 7 [`SCENES`] stamped now or 501 ms ago: 3 · 2 · 18 · 7 · 7 · 15 =
-/// 79 380 cases.
+/// scan or one of the 9 [`SCENES`] stamped now or 501 ms ago: 3 · 2 · 18 · 7 · 7 · 19 =
+/// 100 548 cases.
 #[cfg_attr(kani, kani::proof)]
 #[cfg_attr(kani, kani::unwind(9))]
 pub fn verify_command_gate_stops() {
@@ -443,7 +455,19 @@ pub fn verify_command_gate_stops() {
         r.contains(GateReasons::OBSTACLE)
             && req.linear_mps == 0.0
             && seen.previous.linear_mps == 0.0,
-        "touching stops a rotation in place"
+        "a hit inside the footprint stops a rotation in place"
+    );
+    cover!(
+        scene == 7
+            && !r.is_stop()
+            && req.linear_mps == 0.0
+            && seen.previous.linear_mps == 0.0
+            && seen.out.twist.angular_rps != 0.0,
+        "a hit touching the footprint lets a rotation in place through"
+    );
+    cover!(
+        scene == 8 && !r.is_stop() && seen.out.twist.linear_mps > 0.0,
+        "a hit touching the footprint behind lets forward motion through"
     );
     cover!(r == GateReasons::NON_FINITE, "only a non-finite request");
     cover!(r == GateReasons::STALE_LIDAR, "only stale lidar");
@@ -595,6 +619,18 @@ mod tests {
         assert_eq!(fwd_rev_rot(4), (true, true, true));
         assert_eq!(fwd_rev_rot(5), (false, false, false));
         assert_eq!(fwd_rev_rot(6), (true, false, false));
+        assert_eq!(fwd_rev_rot(7), (true, false, false));
+        assert_eq!(fwd_rev_rot(8), (false, true, false));
+        // The model agrees with the gate's own `blocked` on every scene and direction.
+        for i in 0..SCENES.len() {
+            for v in [0.1, -0.1, 0.0] {
+                assert_eq!(
+                    stop_zone_hit(&s(i), &l, v),
+                    blocked(&s(i), &l, v),
+                    "scene {i} at {v}"
+                );
+            }
+        }
     }
 
     #[test]
@@ -611,10 +647,10 @@ mod tests {
     fn verify_command_gate_stops() {
         let r = driver::exhaustive(
             "verify_command_gate_stops",
-            7,
+            9,
             super::verify_command_gate_stops,
         );
-        assert_eq!(r.cases, 3 * 2 * 18 * 7 * 7 * 15);
+        assert_eq!(r.cases, 3 * 2 * 18 * 7 * 7 * 19);
     }
 
     #[test]

@@ -2027,22 +2027,31 @@ struct GateInput {
     steps: Vec<GateStep>,
 }
 
-/// The stop zone as `blocked`'s doc defines it: a hit within `radius + side_margin` of the
-/// centre forbids any motion; moving forward (reverse), a hit with `x` in `[0, radius +
-/// stop_distance]` (mirrored behind) and `|y| ≤ radius + side_margin`.
+/// The stop zone as `blocked`'s doc defines it: a hit inside the footprint (`|p| < radius`)
+/// forbids any motion; a hit touching it (`|p| ≤ radius + side_margin`) forbids linear motion
+/// towards it (forward when `x ≥ 0`, reverse when `x ≤ 0`); moving forward (reverse), a hit
+/// with `x` in `[0, radius + stop_distance]` (mirrored behind) and `|y| ≤ radius +
+/// side_margin`.
 fn in_stop_zone<const N: usize>(scan: &LaserScan<N>, l: &GateLimits, linear: f32) -> bool {
-    let half_width = l.robot_radius_m + l.side_margin_m;
-    let length = l.robot_radius_m + l.stop_distance_m;
+    let radius = l.robot_radius_m;
+    let half_width = radius + l.side_margin_m;
+    let length = radius + l.stop_distance_m;
     (0..scan.len()).filter_map(|i| scan.hit_point(i)).any(|p| {
-        let touching = p[0] * p[0] + p[1] * p[1] <= half_width * half_width;
-        let ahead = if linear > 0.0 {
-            p[0] >= 0.0 && p[0] <= length
+        let r2 = p[0] * p[0] + p[1] * p[1];
+        let inside = r2 < radius * radius;
+        let touching = r2 <= half_width * half_width;
+        // Signed distance along the motion: forward x, reverse −x; no motion, none.
+        let along = if linear > 0.0 {
+            Some(p[0])
         } else if linear < 0.0 {
-            -p[0] >= 0.0 && -p[0] <= length
+            Some(-p[0])
         } else {
-            false
+            None
         };
-        touching || (ahead && p[1].abs() <= half_width)
+        let towards = along.is_some_and(|a| a >= 0.0);
+        let in_rectangle =
+            along.is_some_and(|a| a >= 0.0 && a <= length) && p[1].abs() <= half_width;
+        inside || (towards && touching) || in_rectangle
     })
 }
 

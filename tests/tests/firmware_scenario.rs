@@ -232,7 +232,7 @@ fn the_gate_never_lets_a_command_through_that_breaks_its_limits() {
         assert!(count > 0, "{reason:?} never set");
     }
     // Stops: lidar stale / missing / absent (3), NaN and ∞ requests (2), the person ahead (3)
-    // and the touching return (1), odometry absent (1), the clock backwards (1).
+    // and the return inside the footprint (1), odometry absent (1), the clock backwards (1).
     assert_eq!(g.stops, 11);
     // The ramp reaches the speed limit and never passes it.
     assert_eq!(g.max_abs_linear, l.max_linear_mps);

@@ -15,7 +15,8 @@ enum View {
     Clear,
     /// A person's legs 0.30 m straight ahead (beams within ±5°): in the forward stop zone.
     PersonAhead,
-    /// A return 0.20 m to the left (80°): touching, so not even turning is allowed.
+    /// A return 0.20 m to the left (80°): inside the 0.22 m footprint, so not even turning is
+    /// allowed.
     Touching,
     /// No scan at all.
     Missing,
