@@ -368,7 +368,7 @@ struct Loop<'q> {
     stale: bool,
     velocity: (f32, f32),
     last_control: String,
-    stuck_since: Option<i64>,
+    stuck: StuckWatch,
     recover_until: i64,
     /// Since when exploration has found no goal (µs), while that is being confirmed.
     no_frontiers_since: Option<i64>,
@@ -492,7 +492,7 @@ pub fn run_mission_recorded<H: RobotHost>(
         stale: false,
         velocity: (0.0, 0.0),
         last_control: String::new(),
-        stuck_since: None,
+        stuck: StuckWatch::default(),
         recover_until: i64::MIN / 2,
         no_frontiers_since: None,
         outcome: MissionOutcome::default(),
@@ -1682,25 +1682,22 @@ impl Loop<'_> {
             self.outcome.brakes += 1;
         }
         self.last_control = format!("{:?}", out.status);
-        // Recovery (move_base has its own): a QP that keeps answering "stand still" while a
-        // path lies ahead is caught in a local minimum of its soft margins (a shelf corner the
-        // path passes). After STUCK_US of that, a slow pure-pursuit step along the path for
+        // Recovery (move_base has its own): a QP that keeps the robot in place while a path
+        // lies ahead is caught in a local minimum of its soft margins (a shelf corner the
+        // path passes). After STUCK_US of that (`StuckWatch`: no headway, whatever the QP
+        // answers), a slow pure-pursuit step along the path for
         // RECOVERY_US; the command gate's stop zone still guards every command. A person near
         // and ahead is a reason to wait, not a local minimum; one behind is not (a shopper who
         // gives way to a robot wedged at a shelf corner would otherwise wait for it forever,
         // and it for them), and the recovery never drives toward a near person.
-        let still = out.linear_mps.abs() < 0.01;
         let moving_on = matches!(out.status, ControlStatus::Tracking);
         let person_ahead = people.iter().any(|p| near_ahead(*p));
-        if still && moving_on && !person_ahead {
-            let since = *self.stuck_since.get_or_insert(now.micros());
-            if now.micros() - since > STUCK_US {
-                self.recover_until = now.micros() + RECOVERY_US;
-                self.stuck_since = None;
-                self.outcome.recoveries += 1;
-            }
-        } else {
-            self.stuck_since = None;
+        if self
+            .stuck
+            .update([pose.x, pose.y], now.micros(), moving_on && !person_ahead)
+        {
+            self.recover_until = now.micros() + RECOVERY_US;
+            self.outcome.recoveries += 1;
         }
         if now.micros() < self.recover_until {
             self.last_control = String::from("Recovery");
@@ -1721,6 +1718,40 @@ impl Loop<'_> {
     }
 }
 
+/// Watches for a robot that tracks a path without getting anywhere.
+///
+/// Stuck is measured by headway, not by the controller's answer: a QP that alternates "stand
+/// still" with 1 cm/s creeps (it did for 12 s at a real-store shelf end) would reset a timer
+/// on its output every few ticks and never be recovered.
+#[derive(Clone, Copy, Debug, Default)]
+struct StuckWatch {
+    /// Where and since when (µs) the robot has been tracking without [`STUCK_HEADWAY_M`] of
+    /// headway; `None` while it is not tracking.
+    anchor: Option<([f32; 2], i64)>,
+}
+
+impl StuckWatch {
+    /// One control tick at `here`, `now_us`; `tracking`: the controller follows a path and no
+    /// person ahead is a reason to wait. True when a recovery should start (the watch then
+    /// begins afresh).
+    fn update(&mut self, here: [f32; 2], now_us: i64, tracking: bool) -> bool {
+        if !tracking {
+            self.anchor = None;
+            return false;
+        }
+        let (from, since) = *self.anchor.get_or_insert((here, now_us));
+        if distance(here, from) > STUCK_HEADWAY_M {
+            self.anchor = Some((here, now_us));
+            false
+        } else if now_us - since > STUCK_US {
+            self.anchor = None;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// A person (base frame) that makes the robot wait rather than recover: nearer than
 /// [`RECOVERY_PERSON_M`] and within [`RECOVERY_PERSON_CONE_RAD`] of the heading.
 fn near_ahead(p: [f32; 2]) -> bool {
@@ -1732,8 +1763,11 @@ pub const RECOVERY_PERSON_M: f32 = 1.0;
 /// "Ahead": within this angle of the heading (rad, 75°).
 pub const RECOVERY_PERSON_CONE_RAD: f32 = 1.31;
 
-/// Standing still this long with a path ahead starts a recovery (µs).
+/// Tracking a path this long without [`STUCK_HEADWAY_M`] of headway starts a recovery (µs).
 pub const STUCK_US: i64 = 4_000_000;
+/// Headway (m, straight-line from where the count began) that shows the robot is not stuck:
+/// 4 s at 1.25 cm/s, a tenth of the recovery's own speed.
+pub const STUCK_HEADWAY_M: f32 = 0.05;
 /// A recovery lasts this long (µs).
 pub const RECOVERY_US: i64 = 3_000_000;
 /// Speed of a recovery step (m/s).
@@ -1813,6 +1847,36 @@ mod tests {
     use super::*;
 
     const S: i64 = 1_000_000;
+
+    /// A robot that creeps at 1 cm/s while tracking — the QP alternating "stand still" and
+    /// tiny steps — is recovered once STUCK_US pass without STUCK_HEADWAY_M of headway; one
+    /// that moves at 2 cm/s, or stops tracking (waits for a person), is not.
+    #[test]
+    fn creeping_without_headway_starts_a_recovery() {
+        let tick = 100_000;
+        let run = |speed_mps: f32, tracking: &dyn Fn(i64) -> bool| {
+            let mut w = StuckWatch::default();
+            (0..100i64)
+                .find(|&k| {
+                    let t = k * tick;
+                    // Every other tick the controller stands still: the headway is the same.
+                    let x = speed_mps * (t as f32 * 1e-6);
+                    w.update([x, 0.0], t, tracking(t))
+                })
+                .map(|k| k * tick)
+        };
+        let at = run(0.01, &|_| true).expect("a creeping robot is recovered");
+        assert!(at > STUCK_US && at <= STUCK_US + 2 * tick, "{at}");
+        assert_eq!(run(0.02, &|_| true), None);
+        // Waiting for a person ahead for 1 s in every 3 s: never stuck.
+        assert_eq!(run(0.0, &|t| t % (3 * S) >= S), None);
+        // Standing still the whole time while tracking: recovered, then watched afresh.
+        let mut w = StuckWatch::default();
+        let starts = (0..200i64)
+            .filter(|k| w.update([1.0, 2.0], k * tick, true))
+            .count();
+        assert_eq!(starts, 4, "one recovery per STUCK_US of no headway");
+    }
 
     /// A machine searching aisle 0 for the last of its one item.
     fn searching_last_item() -> Deliberation {
