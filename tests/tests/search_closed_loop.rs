@@ -4,7 +4,7 @@
 //! - the bare command's default (store-like, tea, cereal, pasta) finds every product, comes
 //!   home, and touches nothing;
 //! - shoppers standing across an aisle make the robot re-plan round through the other aisle
-//!   without touching anyone (the product behind them is not yet found: see that test);
+//!   without touching anyone, and the product behind them is found from the aisle's far end;
 //! - a lidar that falls silent mid-search ends the mission in Safe Stop with the robot at rest;
 //! - a shopper giving way behind a robot wedged at a shelf corner does not hold it forever;
 //! - an aisle that the map shows longer while it is searched is searched to its new end.
@@ -57,10 +57,11 @@ fn the_bare_default_search_finds_every_product_and_comes_home() {
     assert!(r.final_speed_mps.abs() < 0.02, "{}", r.final_speed_mps);
 }
 
-/// Shoppers standing across an aisle make the robot re-plan round them, safely. What the issue
-/// asks for beyond this — that the bleach behind them is still found — does NOT hold today (the
-/// robot re-plans round through aisle B, stalls at the shelf's end, the aisle is deferred and
-/// then given up as attempts exhausted: README, "Known failures"); the test holds what does.
+/// Shoppers standing across an aisle make the robot re-plan round them, safely, and the bleach
+/// behind them is found from the aisle's other end. Until the command gate let a robot that
+/// touches a shelf corner turn away, and a stuck robot was recognised by its headway rather
+/// than by the controller's answer, the robot stalled at the shelf's end on its way round,
+/// deferred the aisle and gave it up as attempts exhausted.
 #[test]
 fn shoppers_blocking_an_aisle_force_a_replan_without_touching_anyone() {
     let options = SearchOptions {
@@ -76,9 +77,9 @@ fn shoppers_blocking_an_aisle_force_a_replan_without_touching_anyone() {
     let clearance = r.min_person_clearance_m.expect("people are in this world");
     // The issue's goal is 0.25 m; here the robot drives at the standing shoppers until 0.22 m
     // from a leg before it turns back (README, "Known failures"). The controller's margins are
-    // measured from the centre between the legs; widening them (0.6 / 0.35 m) kept 0.33 m here
-    // but wedged the robot at a shelf corner in a §5.2 trial, so they stay. What this holds:
-    // never closer than 0.2 m, never a contact.
+    // measured from the centre between the legs; widening them (0.6 / 0.35 m) keeps 0.33 m here
+    // but ended 9 of the 100 generated stores of `bench search` with "no frontiers left" (4 at
+    // these margins), so they stay. What this holds: never closer than 0.2 m, never a contact.
     assert!(clearance >= 0.2, "clearance {clearance}");
     // The truth: it never passed the shoppers standing across aisle A at y = 8, and it went
     // round through aisle B.
@@ -93,6 +94,12 @@ fn shoppers_blocking_an_aisle_force_a_replan_without_touching_anyone() {
         .any(|&(_, x, y, _)| x > 2.8 && (y - 8.0).abs() < 0.5);
     assert!(through_b, "did not go round through aisle B");
     assert!(r.returned_home, "{}", r.terminal_state);
+    assert!(
+        r.products.iter().all(|p| p.found),
+        "{:?} ({})",
+        r.products,
+        r.terminal_state
+    );
 }
 
 #[test]
