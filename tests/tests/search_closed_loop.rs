@@ -79,7 +79,8 @@ fn shoppers_blocking_an_aisle_force_a_replan_without_touching_anyone() {
     // from a leg before it turns back (README, "Known failures"). The controller's margins are
     // measured from the centre between the legs; widening them (0.6 / 0.35 m) keeps 0.33 m here
     // but ended 9 of the 100 generated stores of `bench search` with "no frontiers left" (4 at
-    // these margins), so they stay. What this holds: never closer than 0.2 m, never a contact.
+    // these margins; both measured before an aisle seen first as a stub was read at its real
+    // middle, which ended those four), so they stay. What this holds: never closer than 0.2 m, never a contact.
     assert!(clearance >= 0.2, "clearance {clearance}");
     // The truth: it never passed the shoppers standing across aisle A at y = 8, and it went
     // round through aisle B.
@@ -156,6 +157,34 @@ fn a_shopper_giving_way_behind_a_wedged_robot_does_not_hold_it_forever() {
     assert_eq!(r.terminal_state, "done: all found", "{r:#?}");
     assert!(r.returned_home);
     assert!(r.total_time_s < 300.0, "{} s", r.total_time_s);
+    assert_eq!(r.collisions, 0);
+    assert_eq!(r.person_contacts, 0);
+}
+
+/// A regression from the product search benchmark: in generated store 1098 the tracker first
+/// held aisle 1 as a 4 m stub seen from its entrance, the robot passed 0.3 m from that stub's
+/// middle, and the aisle was marked read for good. The stub grew to the whole aisle, but its
+/// real middle, where the sign hangs, was never visited: rye crisps were never found and the
+/// search ended "no frontiers left". An aisle is now read when the robot's trail passes its
+/// middle as the tracker knows it now (4 of the 100 generated stores failed this way).
+#[test]
+fn an_aisle_first_seen_as_a_stub_is_read_at_its_real_middle() {
+    let options = SearchOptions {
+        world: "generated:1098".into(),
+        products: vec![
+            "chicken soup".into(),
+            "rye crisps".into(),
+            "canned tuna".into(),
+        ],
+        people: Some(4),
+        seed: 1098,
+        world_seed: 1098,
+        ..SearchOptions::default()
+    };
+    let run = search(&options);
+    let r = &run.report;
+    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
+    assert!(r.returned_home);
     assert_eq!(r.collisions, 0);
     assert_eq!(r.person_contacts, 0);
 }

@@ -84,6 +84,10 @@ pub const TRAVERSE_EXTEND_M: f32 = 0.5;
 pub const VIA_TOLERANCE_M: f32 = 0.6;
 /// An aisle's signs count as read once the robot has been this close to its middle (m).
 pub const AISLE_VIEW_RADIUS_M: f32 = 1.0;
+/// Spacing of the points of the robot's trail, against which aisles are checked as read (m).
+pub const TRAIL_SPACING_M: f32 = 0.25;
+/// Most points the trail holds; a full trail drops every other point (its spacing doubles).
+pub const TRAIL_CAPACITY: usize = 8192;
 /// Consecutive failed plans before the goal is reported unreachable.
 pub const PLAN_FAILURES: u32 = 4;
 
@@ -352,7 +356,10 @@ struct Loop<'q> {
     frontier_labels: Vec<u32>,
     frontier_queue: Vec<u32>,
     frontiers: Vec<Frontier>,
-    aisle_read: Vec<bool>,
+    /// Where the robot has been, a point every [`TRAIL_SPACING_M`] (see `aisle_read`).
+    trail: Vec<[f32; 2]>,
+    /// Per aisle (tracker index): given up as unreachable after [`AISLE_VISIT_TRIES`].
+    aisle_given_up: Vec<bool>,
     /// Per aisle (tracker index): the interest kept from signs and remembered tags, the items
     /// whose evidence there was withdrawn since (see `refresh_planning`), and the interest
     /// last sent to Action Deliberation.
@@ -479,7 +486,8 @@ pub fn run_mission_recorded<H: RobotHost>(
         frontier_labels: Vec::new(),
         frontier_queue: Vec::new(),
         frontiers: Vec::new(),
-        aisle_read: Vec::new(),
+        trail: Vec::new(),
+        aisle_given_up: Vec::new(),
         kept_interest: Vec::new(),
         withdrawn: Vec::new(),
         sent_interest: Vec::new(),
@@ -643,7 +651,7 @@ pub fn run_mission_recorded<H: RobotHost>(
             lp.withdraw(items, |a| a.distance_to(at) < REMEMBERED_TAG_MARGIN_M);
         }
         lp.outcome.estimate.push((now.micros(), pose));
-        lp.mark_read_aisles(pose);
+        lp.extend_trail(pose);
         if let Some(r) = recorder.as_deref_mut() {
             if new_map && let Some(m) = &lp.map {
                 r.map(now.micros(), m);
@@ -1429,13 +1437,22 @@ impl Loop<'_> {
             &self.blacklist,
             now,
         );
-        let mut best = goal.map(|g| (g.travel_time_s, g.point));
+        let best = goal.map(|g| (g.travel_time_s, g.point));
+        match (best, self.nearest_unread_aisle(now)) {
+            (Some(f), Some(a)) if a.0 < f.0 => Some(a.1),
+            (None, Some(a)) => Some(a.1),
+            (f, _) => f.map(|(_, p)| p),
+        }
+    }
+
+    /// The unread, not blacklisted aisle whose middle is the least travel time away: (s, point).
+    fn nearest_unread_aisle(&self, now: Timestamp) -> Option<(f32, [f32; 2])> {
+        let mut best: Option<(f32, [f32; 2])> = None;
         for (k, aisle) in self.tracker.aisles().iter().enumerate() {
             // Context near an aisle is not proof its sign was read: posters and packaging
             // (the real store's clutter) stand near every aisle.
-            let read = self.aisle_read.get(k).copied().unwrap_or(false);
             let centre = aisle.center();
-            if read || self.blacklist.contains(centre, now) {
+            if self.aisle_read(k) || self.blacklist.contains(centre, now) {
                 continue;
             }
             let Some(t) = self.travel_time(centre) else {
@@ -1445,30 +1462,60 @@ impl Loop<'_> {
                 best = Some((t, centre));
             }
         }
-        best.map(|(_, p)| p)
+        best
     }
 
     /// True when an unread aisle is only blacklisted for now (it will be retried).
     fn unread_aisle_waiting(&self, now: Timestamp) -> bool {
-        self.tracker.aisles().iter().enumerate().any(|(k, a)| {
-            !self.aisle_read.get(k).copied().unwrap_or(false)
-                && self.blacklist.contains(a.center(), now)
+        self.tracker
+            .aisles()
+            .iter()
+            .enumerate()
+            .any(|(k, a)| !self.aisle_read(k) && self.blacklist.contains(a.center(), now))
+    }
+
+    /// True when aisle `k` (tracker index) counts as read: the robot's trail passes within
+    /// [`AISLE_VIEW_RADIUS_M`] of the aisle's middle as the tracker knows it *now*, or the aisle
+    /// was given up. The middle is checked against the whole trail, not marked once as the
+    /// robot passes: an aisle first detected from its entrance is short, its "middle" a metre
+    /// inside, and a mark made there would leave the real middle, where the sign hangs, unseen
+    /// (generated store 1028: the honey aisle marked read at 0.9 m from the middle of a 3.4 m
+    /// detection of a 10.4 m aisle, its sign never read, honeycomb not found).
+    fn aisle_read(&self, k: usize) -> bool {
+        if self.aisle_given_up.get(k).copied().unwrap_or(false) {
+            return true;
+        }
+        self.tracker.aisles().get(k).is_some_and(|a| {
+            let c = a.center();
+            self.trail
+                .iter()
+                .any(|p| distance(*p, c) < AISLE_VIEW_RADIUS_M)
         })
     }
 
-    /// Marks the aisles whose middle the robot is near as read.
-    fn mark_read_aisles(&mut self, pose: Pose2) {
-        let n = self.tracker.aisles().len();
-        if self.aisle_read.len() < n {
-            self.aisle_read.resize(n, false);
+    /// Adds the pose to the trail when it is [`TRAIL_SPACING_M`] from the last point; a full
+    /// trail keeps every other point, so it stays within [`TRAIL_CAPACITY`] and still covers
+    /// the whole path (at twice the spacing).
+    fn extend_trail(&mut self, pose: Pose2) {
+        let here = [pose.x, pose.y];
+        if !(here[0].is_finite() && here[1].is_finite()) {
+            return;
         }
-        for (k, aisle) in self.tracker.aisles().iter().enumerate() {
-            if distance([pose.x, pose.y], aisle.center()) < AISLE_VIEW_RADIUS_M
-                && let Some(r) = self.aisle_read.get_mut(k)
-            {
-                *r = true;
-            }
+        if self
+            .trail
+            .last()
+            .is_some_and(|p| distance(*p, here) < TRAIL_SPACING_M)
+        {
+            return;
         }
+        if self.trail.len() >= TRAIL_CAPACITY {
+            let mut keep = false;
+            self.trail.retain(|_| {
+                keep = !keep;
+                keep
+            });
+        }
+        self.trail.push(here);
     }
 
     /// Checks the current goal: reached, stalled, or unreachable.
@@ -1580,10 +1627,13 @@ impl Loop<'_> {
                         }
                         if let Some(f) = self.aisle_visit_failures.get_mut(k) {
                             *f = f.saturating_add(1);
-                            if *f >= AISLE_VISIT_TRIES
-                                && let Some(r) = self.aisle_read.get_mut(k)
-                            {
-                                *r = true;
+                            if *f >= AISLE_VISIT_TRIES {
+                                if self.aisle_given_up.len() <= k {
+                                    self.aisle_given_up.resize(k + 1, false);
+                                }
+                                if let Some(g) = self.aisle_given_up.get_mut(k) {
+                                    *g = true;
+                                }
                             }
                         }
                         AISLE_RETRY_US
