@@ -333,6 +333,74 @@ fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// Where the robot has been: a point each time it is `spacing` from the last one kept.
+///
+/// Invariant: at most `capacity` points (≥ 2), all finite. A full trail drops every other
+/// point (the first is kept), so memory stays bounded and the trail still covers the whole
+/// path: with steps of at most `s` between pushes and `h` halvings so far, every point pushed
+/// lies within `spacing + (2^h − 1)(spacing + s)` of a kept one ([`Trail::halvings`]).
+#[derive(Clone, Debug)]
+struct Trail {
+    points: Vec<[f32; 2]>,
+    spacing: f32,
+    capacity: usize,
+    halvings: u32,
+}
+
+impl Trail {
+    fn new(spacing: f32, capacity: usize) -> Trail {
+        Trail {
+            points: Vec::new(),
+            spacing,
+            capacity: capacity.max(2),
+            halvings: 0,
+        }
+    }
+
+    /// Adds `p` when it is `spacing` or more from the last point kept; a non-finite point is
+    /// ignored.
+    fn push(&mut self, p: [f32; 2]) {
+        if !(p[0].is_finite() && p[1].is_finite())
+            || self
+                .points
+                .last()
+                .is_some_and(|q| distance(*q, p) < self.spacing)
+        {
+            return;
+        }
+        if self.points.len() >= self.capacity {
+            let mut keep = false;
+            self.points.retain(|_| {
+                keep = !keep;
+                keep
+            });
+            self.halvings = self.halvings.saturating_add(1);
+        }
+        self.points.push(p);
+    }
+
+    /// True when a kept point lies within `radius` of `c`.
+    fn passes_within(&self, c: [f32; 2], radius: f32) -> bool {
+        self.points.iter().any(|p| distance(*p, c) < radius)
+    }
+
+    /// How many times the full trail dropped every other point.
+    #[cfg(test)]
+    fn halvings(&self) -> u32 {
+        self.halvings
+    }
+
+    /// True when the invariant holds.
+    #[cfg(test)]
+    fn is_valid(&self) -> bool {
+        self.points.len() <= self.capacity
+            && self
+                .points
+                .iter()
+                .all(|p| p[0].is_finite() && p[1].is_finite())
+    }
+}
+
 /// The loop's state between ticks.
 struct Loop<'q> {
     config: MissionConfig,
@@ -356,8 +424,8 @@ struct Loop<'q> {
     frontier_labels: Vec<u32>,
     frontier_queue: Vec<u32>,
     frontiers: Vec<Frontier>,
-    /// Where the robot has been, a point every [`TRAIL_SPACING_M`] (see `aisle_read`).
-    trail: Vec<[f32; 2]>,
+    /// Where the robot has been (see `aisle_read`).
+    trail: Trail,
     /// Per aisle (tracker index): given up as unreachable after [`AISLE_VISIT_TRIES`].
     aisle_given_up: Vec<bool>,
     /// Per aisle (tracker index): the interest kept from signs and remembered tags, the items
@@ -486,7 +554,7 @@ pub fn run_mission_recorded<H: RobotHost>(
         frontier_labels: Vec::new(),
         frontier_queue: Vec::new(),
         frontiers: Vec::new(),
-        trail: Vec::new(),
+        trail: Trail::new(TRAIL_SPACING_M, TRAIL_CAPACITY),
         aisle_given_up: Vec::new(),
         kept_interest: Vec::new(),
         withdrawn: Vec::new(),
@@ -651,7 +719,7 @@ pub fn run_mission_recorded<H: RobotHost>(
             lp.withdraw(items, |a| a.distance_to(at) < REMEMBERED_TAG_MARGIN_M);
         }
         lp.outcome.estimate.push((now.micros(), pose));
-        lp.extend_trail(pose);
+        lp.trail.push([pose.x, pose.y]);
         if let Some(r) = recorder.as_deref_mut() {
             if new_map && let Some(m) = &lp.map {
                 r.map(now.micros(), m);
@@ -1487,35 +1555,8 @@ impl Loop<'_> {
         }
         self.tracker.aisles().get(k).is_some_and(|a| {
             let c = a.center();
-            self.trail
-                .iter()
-                .any(|p| distance(*p, c) < AISLE_VIEW_RADIUS_M)
+            self.trail.passes_within(c, AISLE_VIEW_RADIUS_M)
         })
-    }
-
-    /// Adds the pose to the trail when it is [`TRAIL_SPACING_M`] from the last point; a full
-    /// trail keeps every other point, so it stays within [`TRAIL_CAPACITY`] and still covers
-    /// the whole path (at twice the spacing).
-    fn extend_trail(&mut self, pose: Pose2) {
-        let here = [pose.x, pose.y];
-        if !(here[0].is_finite() && here[1].is_finite()) {
-            return;
-        }
-        if self
-            .trail
-            .last()
-            .is_some_and(|p| distance(*p, here) < TRAIL_SPACING_M)
-        {
-            return;
-        }
-        if self.trail.len() >= TRAIL_CAPACITY {
-            let mut keep = false;
-            self.trail.retain(|_| {
-                keep = !keep;
-                keep
-            });
-        }
-        self.trail.push(here);
     }
 
     /// Checks the current goal: reached, stalled, or unreachable.
@@ -1895,6 +1936,47 @@ fn deliberate(deliberation: &mut Deliberation, events: Vec<Event<'_>>) -> Vec<Co
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The trail stays within its capacity and still covers every point pushed, to the
+        /// bound its doc comment states, on any path of bounded steps (a tiny capacity makes
+        /// it halve many times).
+        #[test]
+        fn the_trail_is_bounded_and_covers_the_whole_path(
+            capacity in 2usize..40,
+            steps in proptest::collection::vec((-0.1f32..0.1, -0.1f32..0.1), 1..600),
+        ) {
+            let (spacing, max_step) = (0.25f32, 0.1f32 * core::f32::consts::SQRT_2);
+            let mut trail = Trail::new(spacing, capacity);
+            let mut p = [0.0f32, 0.0];
+            let mut pushed = Vec::new();
+            for (dx, dy) in steps {
+                p = [p[0] + dx, p[1] + dy];
+                pushed.push(p);
+                trail.push(p);
+                prop_assert!(trail.is_valid());
+            }
+            let h = trail.halvings().min(30);
+            let bound = spacing + ((1u32 << h) - 1) as f32 * (spacing + max_step) + 1e-4;
+            for q in pushed {
+                prop_assert!(trail.passes_within(q, bound), "{q:?} not within {bound}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_trail_ignores_non_finite_points() {
+        let mut trail = Trail::new(0.25, 8);
+        trail.push([f32::NAN, 0.0]);
+        trail.push([f32::INFINITY, 1.0]);
+        assert!(trail.points.is_empty());
+        trail.push([0.0, 0.0]);
+        trail.push([0.1, 0.0]);
+        trail.push([0.3, 0.0]);
+        assert_eq!(trail.points, [[0.0, 0.0], [0.3, 0.0]]);
+        assert!(trail.is_valid());
+    }
 
     const S: i64 = 1_000_000;
 
