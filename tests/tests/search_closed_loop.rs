@@ -189,6 +189,63 @@ fn an_aisle_first_seen_as_a_stub_is_read_at_its_real_middle() {
     assert_eq!(r.person_contacts, 0);
 }
 
+/// A regression from the product search benchmark (store-like, the paper's trial 10): the
+/// robot looked into the pasta and household aisle's end while exploring, left for another
+/// aisle's middle chosen before this aisle was detected, and came back for it — two entries,
+/// two attempts each. An exploration goal now gives way to an unread aisle's middle that has
+/// become much nearer: one entry each, and the search is shorter (94 → 58 s).
+#[test]
+fn an_aisle_detected_while_exploring_its_end_is_read_before_leaving() {
+    let options = SearchOptions {
+        world: "store-like".into(),
+        products: vec![
+            "tea".into(),
+            "cereal".into(),
+            "pasta".into(),
+            "household".into(),
+        ],
+        people: Some(0),
+        seed: 10,
+        world_seed: 10,
+        ..SearchOptions::default()
+    };
+    let run = search(&options);
+    let r = &run.report;
+    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
+    for p in &r.products {
+        assert_eq!(p.attempts, 1, "{p:?}");
+    }
+    assert!(r.returned_home);
+    assert_eq!(r.collisions, 0);
+}
+
+/// A regression from the product search benchmark: in generated store 1062 shoppers cut a
+/// traverse of the black tea's aisle short 3.5 m before its bottom end; the retry, begun
+/// there, drove to the farther end, back over the half already searched, and with both
+/// attempts spent the tea in the bottom half was never seen. A traverse begun inside an aisle
+/// now drives toward the end the robot has not been to.
+#[test]
+fn a_traverse_cut_short_is_resumed_toward_the_part_not_searched() {
+    let options = SearchOptions {
+        world: "generated:1062".into(),
+        products: vec![
+            "frozen peas".into(),
+            "black tea".into(),
+            "wildflower honey".into(),
+        ],
+        people: Some(4),
+        seed: 1062,
+        world_seed: 1062,
+        ..SearchOptions::default()
+    };
+    let run = search(&options);
+    let r = &run.report;
+    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
+    assert!(r.returned_home);
+    assert_eq!(r.collisions, 0);
+    assert_eq!(r.person_contacts, 0);
+}
+
 /// A regression from the product search benchmark: in generated store 1033 the robot read
 /// "canned" from the middle of an aisle that the map then held as 2 m shorter than it is, drove
 /// it to the end known when the traverse began, and turned back 1.7 m from the canned beans'

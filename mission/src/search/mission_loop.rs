@@ -88,6 +88,13 @@ pub const AISLE_VIEW_RADIUS_M: f32 = 1.0;
 pub const TRAIL_SPACING_M: f32 = 0.25;
 /// Most points the trail holds; a full trail drops every other point (its spacing doubles).
 pub const TRAIL_CAPACITY: usize = 8192;
+/// An exploration goal gives way to an unread aisle's middle at most this fraction of its
+/// travel time away …
+pub const RECONSIDER_RATIO: f32 = 0.5;
+/// … and at least this much nearer (s).
+pub const RECONSIDER_SAVING_S: f32 = 3.0;
+/// A point of an aisle's axis counts as driven past when the trail comes this close (m).
+pub const DRIVEN_PAST_M: f32 = 0.5;
 /// Consecutive failed plans before the goal is reported unreachable.
 pub const PLAN_FAILURES: u32 = 4;
 
@@ -766,6 +773,9 @@ pub fn run_mission_recorded<H: RobotHost>(
         } else {
             None
         };
+        if candidates.is_some() {
+            lp.reconsider_exploration(now, pose);
+        }
         if let Some(c) = &candidates {
             events.push(Event::Aisles {
                 now,
@@ -1401,17 +1411,11 @@ impl Loop<'_> {
                     .get(usize::from(aisle))
                     .map(|a| (GoalKind::Entrance, self.aisle_access(a, here).0))
             }
-            Command::TraverseAisle { aisle } => {
-                self.tracker.aisles().get(usize::from(aisle)).map(|a| {
-                    let e = a.entrances;
-                    let far = if distance(here, e[0]) > distance(here, e[1]) {
-                        e[0]
-                    } else {
-                        e[1]
-                    };
-                    (GoalKind::Traverse, far)
-                })
-            }
+            Command::TraverseAisle { aisle } => self
+                .tracker
+                .aisles()
+                .get(usize::from(aisle))
+                .map(|a| (GoalKind::Traverse, self.traverse_end(a.entrances, here))),
             Command::GoHome => Some((GoalKind::Home, [self.config.home.x, self.config.home.y])),
             Command::Hold | Command::Stop | Command::RecoverLocalization => None,
         };
@@ -1531,6 +1535,69 @@ impl Loop<'_> {
             }
         }
         best
+    }
+
+    /// After a planning refresh, an exploration goal gives way to an unread aisle's middle
+    /// that has become much nearer (at most [`RECONSIDER_RATIO`] of the goal's travel time and
+    /// [`RECONSIDER_SAVING_S`] less): typically the aisle the robot has just looked into from
+    /// its end, detected only once the map holds both its walls. Driving on to the goal chosen
+    /// before would leave the aisle and come back for it — two entries where one does
+    /// (store-like trial 10: pasta and household, 2 attempts each). The ratio keeps the
+    /// choice from flapping: from one place two goals cannot each be half the other.
+    fn reconsider_exploration(&mut self, now: Timestamp, pose: Pose2) {
+        if !matches!(self.command, Some(Command::ExploreFrontier)) {
+            return;
+        }
+        let Some(goal) = self.goal.as_ref().filter(|g| g.kind == GoalKind::Frontier) else {
+            return;
+        };
+        let Some(current) = self.travel_time(goal.point) else {
+            return;
+        };
+        let Some((t, point)) = self.nearest_unread_aisle(now) else {
+            return;
+        };
+        if distance(point, goal.point) > GOAL_TOLERANCE_M
+            && t <= current * RECONSIDER_RATIO
+            && current - t >= RECONSIDER_SAVING_S
+        {
+            self.goal = None;
+            self.begin(Command::ExploreFrontier, now, pose);
+        }
+    }
+
+    /// The end a traverse of the aisle with `entrances` drives to from `here`: the one with
+    /// more of the axis between it and the robot not yet driven past (points every
+    /// [`TRAVERSE_STEP_M`], the end included, farther than [`DRIVEN_PAST_M`] from the trail);
+    /// on a tie, the farther. A traverse begun at an entrance goes to the other end, as it
+    /// always did; one begun inside the aisle goes where the robot has not been. Farther alone
+    /// sent a second attempt back over the half already searched (generated store 1062: a
+    /// traverse from the top cut short 3.5 m from the bottom by shoppers, retried from there
+    /// toward the top, its two attempts spent and the black tea in the bottom half unseen).
+    fn traverse_end(&self, entrances: [[f32; 2]; 2], here: [f32; 2]) -> [f32; 2] {
+        let [e0, e1] = entrances;
+        let (dx, dy) = (e1[0] - e0[0], e1[1] - e0[1]);
+        let l2 = (dx * dx + dy * dy).max(1e-6);
+        let t = (((here[0] - e0[0]) * dx + (here[1] - e0[1]) * dy) / l2).clamp(0.0, 1.0);
+        let on_axis = [e0[0] + t * dx, e0[1] + t * dy];
+        let unseen = |end: [f32; 2]| {
+            axis_points(on_axis, end)
+                .into_iter()
+                .chain(core::iter::once(end))
+                .filter(|p| !self.trail.passes_within(*p, DRIVEN_PAST_M))
+                .count()
+        };
+        let (u0, u1) = (unseen(e0), unseen(e1));
+        let farther = if distance(here, e0) > distance(here, e1) {
+            e0
+        } else {
+            e1
+        };
+        match u0.cmp(&u1) {
+            core::cmp::Ordering::Greater => e0,
+            core::cmp::Ordering::Less => e1,
+            core::cmp::Ordering::Equal => farther,
+        }
     }
 
     /// True when an unread aisle is only blacklisted for now (it will be retried).
