@@ -7,7 +7,10 @@
 //!   without touching anyone, and the product behind them is found from the aisle's far end;
 //! - a lidar that falls silent mid-search ends the mission in Safe Stop with the robot at rest;
 //! - a shopper giving way behind a robot wedged at a shelf corner does not hold it forever;
-//! - an aisle that the map shows longer while it is searched is searched to its new end.
+//! - an aisle that the map shows longer while it is searched is searched to its new end;
+//! - an aisle first detected as a stub is read at its real middle; one detected while the robot
+//!   explores its end is read before the robot leaves; a traverse cut short resumes toward the
+//!   part not searched.
 
 use contextslam_mission::search::search_command::{SearchOptions, SearchRun, run_search};
 use contextslam_tests::committed_settings;
@@ -23,6 +26,29 @@ fn world_file(name: &str) -> String {
 
 fn search(options: &SearchOptions) -> SearchRun {
     run_search(&committed_settings(), options).expect("the search runs")
+}
+
+/// A benchmark trial as `bench search` runs it: `world` with `people` shoppers, filter and
+/// world seeded with `seed`.
+fn trial(world: &str, products: &[&str], people: usize, seed: u64) -> SearchOptions {
+    SearchOptions {
+        world: world.into(),
+        products: products.iter().map(|p| (*p).to_owned()).collect(),
+        people: Some(people),
+        seed,
+        world_seed: seed,
+        ..SearchOptions::default()
+    }
+}
+
+/// Every product found, the robot home, no collision and no contact with a person.
+fn assert_all_found_safely(run: &SearchRun) {
+    let r = &run.report;
+    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
+    assert!(r.products.iter().all(|p| p.found), "{:?}", r.products);
+    assert!(r.returned_home);
+    assert_eq!(r.collisions, 0);
+    assert_eq!(r.person_contacts, 0);
 }
 
 #[test]
@@ -139,26 +165,18 @@ fn a_lidar_that_falls_silent_ends_in_safe_stop_at_rest() {
 /// toward them): the search ends with everything found, touching no one.
 #[test]
 fn a_shopper_giving_way_behind_a_wedged_robot_does_not_hold_it_forever() {
+    let products = ["black pepper", "nut granola", "strawberry jam"];
     let options = SearchOptions {
-        world: "generated:2000".into(),
-        products: vec![
-            "black pepper".into(),
-            "nut granola".into(),
-            "strawberry jam".into(),
-        ],
-        people: Some(2),
-        seed: 2000,
-        world_seed: 2000,
         change: Some(2000),
-        ..SearchOptions::default()
+        ..trial("generated:2000", &products, 2, 2000)
     };
     let run = search(&options);
-    let r = &run.report;
-    assert_eq!(r.terminal_state, "done: all found", "{r:#?}");
-    assert!(r.returned_home);
-    assert!(r.total_time_s < 300.0, "{} s", r.total_time_s);
-    assert_eq!(r.collisions, 0);
-    assert_eq!(r.person_contacts, 0);
+    assert_all_found_safely(&run);
+    assert!(
+        run.report.total_time_s < 300.0,
+        "{} s",
+        run.report.total_time_s
+    );
 }
 
 /// A regression from the product search benchmark: in generated store 1098 the tracker first
@@ -169,24 +187,8 @@ fn a_shopper_giving_way_behind_a_wedged_robot_does_not_hold_it_forever() {
 /// middle as the tracker knows it now (4 of the 100 generated stores failed this way).
 #[test]
 fn an_aisle_first_seen_as_a_stub_is_read_at_its_real_middle() {
-    let options = SearchOptions {
-        world: "generated:1098".into(),
-        products: vec![
-            "chicken soup".into(),
-            "rye crisps".into(),
-            "canned tuna".into(),
-        ],
-        people: Some(4),
-        seed: 1098,
-        world_seed: 1098,
-        ..SearchOptions::default()
-    };
-    let run = search(&options);
-    let r = &run.report;
-    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
-    assert!(r.returned_home);
-    assert_eq!(r.collisions, 0);
-    assert_eq!(r.person_contacts, 0);
+    let products = ["chicken soup", "rye crisps", "canned tuna"];
+    assert_all_found_safely(&search(&trial("generated:1098", &products, 4, 1098)));
 }
 
 /// A regression from the product search benchmark (store-like, the paper's trial 10): the
@@ -196,27 +198,12 @@ fn an_aisle_first_seen_as_a_stub_is_read_at_its_real_middle() {
 /// become much nearer: one entry each, and the search is shorter (94 → 58 s).
 #[test]
 fn an_aisle_detected_while_exploring_its_end_is_read_before_leaving() {
-    let options = SearchOptions {
-        world: "store-like".into(),
-        products: vec![
-            "tea".into(),
-            "cereal".into(),
-            "pasta".into(),
-            "household".into(),
-        ],
-        people: Some(0),
-        seed: 10,
-        world_seed: 10,
-        ..SearchOptions::default()
-    };
-    let run = search(&options);
-    let r = &run.report;
-    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
-    for p in &r.products {
+    let products = ["tea", "cereal", "pasta", "household"];
+    let run = search(&trial("store-like", &products, 0, 10));
+    assert_all_found_safely(&run);
+    for p in &run.report.products {
         assert_eq!(p.attempts, 1, "{p:?}");
     }
-    assert!(r.returned_home);
-    assert_eq!(r.collisions, 0);
 }
 
 /// A regression from the product search benchmark: in generated store 1062 shoppers cut a
@@ -226,24 +213,8 @@ fn an_aisle_detected_while_exploring_its_end_is_read_before_leaving() {
 /// now drives toward the end the robot has not been to.
 #[test]
 fn a_traverse_cut_short_is_resumed_toward_the_part_not_searched() {
-    let options = SearchOptions {
-        world: "generated:1062".into(),
-        products: vec![
-            "frozen peas".into(),
-            "black tea".into(),
-            "wildflower honey".into(),
-        ],
-        people: Some(4),
-        seed: 1062,
-        world_seed: 1062,
-        ..SearchOptions::default()
-    };
-    let run = search(&options);
-    let r = &run.report;
-    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
-    assert!(r.returned_home);
-    assert_eq!(r.collisions, 0);
-    assert_eq!(r.person_contacts, 0);
+    let products = ["frozen peas", "black tea", "wildflower honey"];
+    assert_all_found_safely(&search(&trial("generated:1062", &products, 4, 1062)));
 }
 
 /// A regression from the product search benchmark: in generated store 1033 the robot read
@@ -254,22 +225,8 @@ fn a_traverse_cut_short_is_resumed_toward_the_part_not_searched() {
 /// robot's own belief; `returned_home` is the referee's, from the truth.
 #[test]
 fn an_aisle_that_grows_while_it_is_searched_is_searched_to_its_new_end() {
-    let options = SearchOptions {
-        world: "generated:1033".into(),
-        products: vec!["flour".into(), "canned beans".into(), "dish soap".into()],
-        people: Some(2),
-        seed: 1033,
-        world_seed: 1033,
-        ..SearchOptions::default()
-    };
-    let run = search(&options);
-    let r = &run.report;
-    assert!(
-        r.products.iter().all(|p| p.found),
-        "{:?} ({})",
-        r.products,
-        r.terminal_state
-    );
-    assert!(r.returned_home && r.believed_home);
-    assert_eq!(r.collisions, 0);
+    let products = ["flour", "canned beans", "dish soap"];
+    let run = search(&trial("generated:1033", &products, 2, 1033));
+    assert_all_found_safely(&run);
+    assert!(run.report.believed_home);
 }
