@@ -11,6 +11,7 @@
 #![forbid(unsafe_code)]
 
 pub mod base;
+pub mod camera_model;
 pub mod clock;
 pub mod codecs;
 pub mod lidar;
@@ -18,6 +19,7 @@ pub mod tag_camera;
 pub mod text_camera;
 
 pub use base::{DifferentialBase, OdometrySample, VelocityCommand};
+pub use camera_model::{CameraPose, PinholeIntrinsics};
 pub use clock::Clock;
 pub use contextslam_core::time::Timestamp;
 pub use lidar::{Lidar, ScanHeader};

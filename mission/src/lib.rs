@@ -4,6 +4,7 @@ pub mod atomic_file;
 pub mod bench_logs;
 pub mod carmen;
 pub mod carmen_writer;
+pub mod context_identification;
 pub mod context_map_file;
 pub mod eval;
 pub mod filter_memory;
@@ -26,6 +27,8 @@ pub mod rosbag_replay;
 pub mod run_stats;
 pub mod search;
 pub mod settings;
+#[cfg(all(feature = "ocr", feature = "sim"))]
+pub mod sign_image_trials;
 #[cfg(feature = "sim")]
 pub mod sim_paths;
 #[cfg(feature = "sim")]

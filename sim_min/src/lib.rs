@@ -8,6 +8,7 @@
 //! streams (`contextslam_core::rng::SlamRng`); the world's seed is separate from the filter's.
 
 pub mod builtin_worlds;
+pub mod camera_image;
 pub mod faults;
 pub mod people;
 pub mod raycast;

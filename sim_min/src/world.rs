@@ -125,6 +125,18 @@ pub struct Sign {
     pub back: Vec<String>,
 }
 
+impl Sign {
+    /// The centre of the board `[x, y, z]` (m).
+    #[must_use]
+    pub fn board_centre(&self) -> [f32; 3] {
+        [
+            self.position[0],
+            self.position[1],
+            self.height + 0.5 * self.size[1],
+        ]
+    }
+}
+
 /// Which side of a shelf a tag is on, in the shelf's local frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

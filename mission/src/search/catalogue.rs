@@ -217,6 +217,22 @@ impl Catalogue {
         &self.core
     }
 
+    /// The product dictionary `P_gr` as words OCR output is filtered by (Context
+    /// Identification, §3.2): every name a list may use and every product's category, each once.
+    #[must_use]
+    pub fn dictionary(&self) -> Vec<&'static str> {
+        let mut out: Vec<&'static str> = Vec::new();
+        for t in self
+            .names()
+            .chain(self.core.products.iter().map(|p| p.category))
+        {
+            if !out.contains(&t) {
+                out.push(t);
+            }
+        }
+        out
+    }
+
     /// Every name a list may use: products, their aliases, categories and their aliases.
     fn names(&self) -> impl Iterator<Item = &'static str> + '_ {
         let products = self
