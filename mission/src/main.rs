@@ -111,6 +111,10 @@ struct SearchArgs {
     /// aisles, landmarks, plan, state, and the estimated and true paths.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Where the robot's strings come from: the simulator's geometric text camera, or rendered
+    /// RGB-D frames read by Tesseract (needs a build with `--features ocr`).
+    #[arg(long, value_enum, default_value = "geometric")]
+    perception: contextslam_mission::search::search_command::Perception,
 }
 
 #[cfg(feature = "sim")]
@@ -147,6 +151,7 @@ fn search(a: SearchArgs) -> Result<(), String> {
             }
         },
         record: a.record,
+        perception: a.perception,
     };
     let run = run_search(&settings, &options).map_err(|e| e.to_string())?;
     write_search_outputs(&run, &a.out).map_err(|e| e.to_string())?;
@@ -378,6 +383,9 @@ struct BenchSearchArgs {
     /// Number of generated stores (fixed seeds 1000, 1001, …).
     #[arg(long, default_value_t = 100)]
     generated: usize,
+    /// The text camera of every trial (as `search --perception`).
+    #[arg(long, value_enum, default_value = "geometric")]
+    perception: contextslam_mission::search::search_command::Perception,
     #[command(flatten)]
     run: BenchRunArgs,
 }
@@ -396,6 +404,7 @@ fn bench_search(a: BenchSearchArgs) -> Result<(), String> {
         threads: a.run.threads,
         catalogue: a.run.catalogue,
         progress: !a.run.quiet,
+        perception: a.perception,
     };
     let value = run_bench_search(&settings, &options).map_err(|e| e.to_string())?;
     out(&figures_table(&value))?;

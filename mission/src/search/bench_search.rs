@@ -222,6 +222,8 @@ pub struct BenchSearchOptions {
     pub catalogue: Option<PathBuf>,
     /// Draw progress.
     pub progress: bool,
+    /// The trials' text camera.
+    pub perception: crate::search::search_command::Perception,
 }
 
 /// The lists of a paper table's trials, in its order (`None` columns are not on the list).
@@ -337,7 +339,7 @@ pub fn run_bench_search(
         "{spinner} bench search [{bar:40}] {pos}/{len} trials {elapsed_precise} (eta {eta})",
     );
     let results = run_parallel(&trials, options.threads, &bar, |trial| {
-        run_trial(settings, trial, catalogue)
+        run_trial(settings, trial, catalogue, options.perception)
     });
     bar.finish_and_clear();
     let mut groups = Vec::new();
@@ -362,6 +364,7 @@ pub fn run_bench_search(
     });
     let tables = paper_style_tables(&results);
     let value = serde_json::json!({
+        "perception": options.perception,
         "time_per_product": "a trial's total time (start to back home) ÷ the products on its list, averaged over trials",
         "groups": groups,
         "paper": paper,
@@ -438,7 +441,12 @@ pub fn run_parallel<T: Sync, R: Send>(
         .collect()
 }
 
-fn run_trial(settings: &Settings, trial: &Trial, catalogue: &'static Catalogue) -> TrialResult {
+fn run_trial(
+    settings: &Settings,
+    trial: &Trial,
+    catalogue: &'static Catalogue,
+    perception: crate::search::search_command::Perception,
+) -> TrialResult {
     let products = if trial.products.is_empty() {
         match crate::search::search_command::search_world(&trial.world, Some(trial.people)) {
             Ok(w) => generated_list(&w, trial.seed),
@@ -459,6 +467,7 @@ fn run_trial(settings: &Settings, trial: &Trial, catalogue: &'static Catalogue) 
         people: Some(trial.people),
         seed: trial.seed,
         world_seed: trial.seed,
+        perception,
         ..SearchOptions::default()
     };
     let mut trial = trial.clone();
@@ -653,6 +662,7 @@ mod tests {
             threads: 1,
             catalogue: None,
             progress: false,
+            perception: Default::default(),
         };
         let t = trials(&options);
         assert_eq!(t.len(), 10 + 10 + 5 + 5 + 100);

@@ -62,6 +62,10 @@ mod sim_host {
         pub lidar_dies_at_us: Option<i64>,
         /// Print what the user is told.
         pub print_events: bool,
+        /// `--perception images`: the text camera of rendered frames and OCR, in place of the
+        /// simulator's geometric one.
+        #[cfg(feature = "ocr")]
+        pub image_text: Option<crate::search::image_text_camera::ImageTextCamera>,
         next_truth: i64,
     }
 
@@ -76,6 +80,8 @@ mod sim_host {
                 truth: Vec::new(),
                 lidar_dies_at_us: None,
                 print_events: false,
+                #[cfg(feature = "ocr")]
+                image_text: None,
                 next_truth: 0,
             }
         }
@@ -117,6 +123,12 @@ mod sim_host {
     impl TextCamera for SimHost {
         type Error = SimDeviceError;
         fn poll_texts(&mut self, out: &mut [TextSighting]) -> Result<Polled, Self::Error> {
+            #[cfg(feature = "ocr")]
+            if let Some(camera) = &mut self.image_text {
+                // The geometric camera's sightings are drained and dropped.
+                self.sim.poll_texts(out)?;
+                return Ok(camera.poll(self.sim.time().micros(), out));
+            }
             self.sim.poll_texts(out)
         }
     }
@@ -152,6 +164,10 @@ mod sim_host {
                 self.sim.step();
                 self.judge.observe(&self.sim, &self.world);
                 let now = self.sim.time().micros();
+                #[cfg(feature = "ocr")]
+                if let Some(camera) = &mut self.image_text {
+                    camera.step(now, self.sim.truth());
+                }
                 if now >= self.next_truth {
                     self.next_truth = now + 100_000;
                     let p = self.sim.truth();

@@ -10,6 +10,7 @@
 //! | [`bench_search`] | `contextslam bench search`: §5.2's trials and generated stores |
 //! | [`revisit`] | the second visit: a saved map's landmarks and products checked, the map updated |
 //! | [`bench_revisit`] | `contextslam bench revisit`: second visits to unchanged and changed stores |
+//! | `image_text_camera` (features `sim`, `ocr`) | `--perception images`: rendered frames read by Tesseract as the text camera |
 
 #[cfg(feature = "sim")]
 pub mod bench_revisit;
@@ -18,6 +19,8 @@ pub mod bench_search;
 pub mod catalogue;
 pub mod context_map_svg;
 pub mod host;
+#[cfg(all(feature = "sim", feature = "ocr"))]
+pub mod image_text_camera;
 pub mod mission_loop;
 pub mod relocalization;
 #[cfg(feature = "sim")]

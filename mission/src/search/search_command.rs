@@ -67,6 +67,19 @@ pub struct SearchOptions {
     /// Record the mission to this MCAP file for Foxglove Studio (`--record FILE`; see
     /// [`crate::mcap_recording`]).
     pub record: Option<PathBuf>,
+    /// Where the robot's strings come from (`--perception`).
+    pub perception: Perception,
+}
+
+/// The text camera of a search.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Perception {
+    /// The simulator's camera: the strings legible from the robot's pose, with noise.
+    #[default]
+    Geometric,
+    /// Rendered RGB-D frames read by Tesseract (`search::image_text_camera`; the `ocr` feature).
+    Images,
 }
 
 impl Default for SearchOptions {
@@ -88,8 +101,21 @@ impl Default for SearchOptions {
             apply_changes: false,
             start: None,
             record: None,
+            perception: Perception::Geometric,
         }
     }
+}
+
+#[cfg(feature = "ocr")]
+fn image_camera_stats(host: &SimHost) -> Option<serde_json::Value> {
+    host.image_text
+        .as_ref()
+        .and_then(|c| serde_json::to_value(&c.stats).ok())
+}
+
+#[cfg(not(feature = "ocr"))]
+fn image_camera_stats(_host: &SimHost) -> Option<serde_json::Value> {
+    None
 }
 
 /// Why a search could not run.
@@ -292,6 +318,11 @@ pub struct SearchReport {
     pub revisit: Option<RevisitReport>,
     /// Global relocalization at the start (only with `--start`).
     pub relocalization: Option<RelocalizationReport>,
+    /// Where the strings came from.
+    pub perception: Perception,
+    /// With `--perception images`: frames, strings and times of the image camera
+    /// (`search::image_text_camera::ImageCameraStats`).
+    pub image_camera: Option<serde_json::Value>,
 }
 
 /// `report.json` → `relocalization`: how the robot found itself in the saved map.
@@ -503,6 +534,27 @@ pub fn run_search_with(
     let sim = Sim::new(&world, sim_config, options.world_seed)?;
     let home = Pose2::new(world.home[0], world.home[1], world.home[2]);
     let mut host = SimHost::new(sim, world.clone(), judge);
+    match options.perception {
+        Perception::Geometric => {}
+        #[cfg(feature = "ocr")]
+        Perception::Images => {
+            use crate::search::image_text_camera::{ImageCameraConfig, ImageTextCamera};
+            let camera = ImageTextCamera::new(
+                &world,
+                catalogue.dictionary(),
+                ImageCameraConfig::default(),
+                options.world_seed,
+            )
+            .map_err(|e| SearchError::BadOption(format!("--perception images: {e}")))?;
+            host.image_text = Some(camera);
+        }
+        #[cfg(not(feature = "ocr"))]
+        Perception::Images => {
+            return Err(SearchError::BadOption(
+                "--perception images: this build has no OCR (build with `--features ocr`)".into(),
+            ));
+        }
+    }
     host.print_events = options.progress;
     host.lidar_dies_at_us = options.lidar_dies_at_s.map(|s| (s * 1e6) as i64);
     let mut config = MissionConfig::standard(settings.slam, options.seed, options.legs, home);
@@ -680,6 +732,8 @@ pub fn run_search_with(
         final_speed_mps: host.sim.robot_state().v,
         visits_before,
         relocalization,
+        perception: options.perception,
+        image_camera: image_camera_stats(&host),
         revisit: (visits_before > 0).then(|| {
             let l = outcome.visit.landmark_verdicts();
             let p = outcome.visit.product_verdicts();
