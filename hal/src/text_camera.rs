@@ -1,6 +1,8 @@
 //! The text camera: strings read in the scene, each with where it was seen (Context
-//! Identification, §3.2). The image path (OCR on RGB-D) comes later; a camera that reports
-//! strings directly (the simulator's) implements this now.
+//! Identification, §3.2). A camera that reports strings directly (the simulator's geometric
+//! one) implements it; the image path — RGB-D frames read by OCR (`contextslam-mission`'s
+//! `context_identification`, with the geometry of [`crate::camera_model`]) — produces the same
+//! sightings, and the simulator's host delivers them through this trait (`--perception images`).
 
 use crate::Polled;
 use contextslam_core::context_ekf::RangeBearing;
