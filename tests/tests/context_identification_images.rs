@@ -182,3 +182,40 @@ fn a_frame_gives_dictionary_strings_at_their_places_despite_depth_holes() {
         }
     }
 }
+
+/// The closed loop on images (`--perception images`): §5.2.2's first real-store list found
+/// with every string coming from Tesseract, the robot home without a collision, and every
+/// landmark aisle detection saw a string of the product dictionary.
+#[test]
+fn the_closed_loop_on_rendered_images_finds_the_real_store_list() {
+    use contextslam_mission::search::search_command::{Perception, SearchOptions, run_search};
+    use contextslam_mission::settings::{Settings, default_config_path};
+    let settings = Settings::load(&default_config_path()).expect("committed configuration");
+    let options = SearchOptions {
+        world: "real-store".into(),
+        products: ["crackers", "cereal", "granola"].map(String::from).to_vec(),
+        people: Some(0),
+        perception: Perception::Images,
+        ..SearchOptions::default()
+    };
+    let run = run_search(&settings, &options).expect("the search runs");
+    let r = &run.report;
+    assert_eq!(r.terminal_state, "done: all found", "{:?}", r.products);
+    assert!(r.returned_home && r.collisions == 0, "{r:#?}");
+    assert_eq!(r.perception, Perception::Images);
+    let camera = r.image_camera.as_ref().expect("the image camera ran");
+    assert!(camera["frames"].as_u64().unwrap_or(0) > 20, "{camera}");
+    assert!(camera["strings"].as_u64().unwrap_or(0) > 20, "{camera}");
+    assert_eq!(camera["errors"].as_u64(), Some(0), "{camera}");
+    let catalogue = Catalogue::load(&default_catalogue_path()).expect("committed catalogue");
+    let terms = catalogue.dictionary();
+    for a in &r.aisles {
+        for s in &a.context {
+            assert!(
+                terms.iter().any(|t| term_matches(t, s, 0.7)),
+                "aisle {} holds {s:?}, which no dictionary term matches",
+                a.number
+            );
+        }
+    }
+}
