@@ -256,6 +256,30 @@ pub struct SceneRenderer {
     solids: Vec<Solid>,
 }
 
+/// A primitive's pixel rectangle in a frame: `[u0, u1, v0, v1]`, inclusive; the whole image
+/// when a corner is behind the camera (the projection is then unbounded).
+type ScreenBox = [i64; 4];
+
+/// The pixel rectangle of the convex hull of `corners`.
+fn screen_box(corners: &[[f32; 3]], pose: &CameraPose, k: &PinholeIntrinsics) -> ScreenBox {
+    let whole = [0, i64::from(k.width) - 1, 0, i64::from(k.height) - 1];
+    let mut b = [i64::MAX, i64::MIN, i64::MAX, i64::MIN];
+    for &c in corners {
+        let q = pose.to_optical(c);
+        if q[2] < 0.01 {
+            return whole;
+        }
+        let Some([u, v]) = k.project(q) else {
+            return whole;
+        };
+        b[0] = b[0].min(u.floor() as i64 - 1);
+        b[1] = b[1].max(u.ceil() as i64 + 1);
+        b[2] = b[2].min(v.floor() as i64 - 1);
+        b[3] = b[3].max(v.ceil() as i64 + 1);
+    }
+    b
+}
+
 /// Lays out and draws `lines` (top to bottom) on a white board of `size` metres, each line's
 /// capital-height band centred at `centers` (m from the board's bottom).
 fn draw_board(
@@ -466,6 +490,18 @@ impl SceneRenderer {
         k: &PinholeIntrinsics,
         look: &Look,
     ) -> Result<RenderedFrame, RenderError> {
+        self.render_culled(pose, k, look, true)
+    }
+
+    /// [`SceneRenderer::render`], with the pixel rectangles of the primitives (`cull`) or
+    /// every primitive tested at every pixel (the tests' reference: both give the same frame).
+    fn render_culled(
+        &self,
+        pose: &CameraPose,
+        k: &PinholeIntrinsics,
+        look: &Look,
+        cull: bool,
+    ) -> Result<RenderedFrame, RenderError> {
         if !k.is_valid() {
             return Err(RenderError::BadIntrinsics(*k));
         }
@@ -474,9 +510,48 @@ impl SceneRenderer {
         let mut rgb = RgbImage::new(w, h);
         let mut depth = vec![f32::NAN; w as usize * h as usize];
         let light = normalize([0.3, 0.5, 0.8]);
+        // Each primitive's pixel rectangle: a pixel tests only those whose rectangle holds it.
+        let whole: ScreenBox = [0, i64::from(w) - 1, 0, i64::from(h) - 1];
+        let cull_box = |corners: &[[f32; 3]]| {
+            if cull {
+                screen_box(corners, pose, k)
+            } else {
+                whole
+            }
+        };
+        let board_boxes: Vec<ScreenBox> =
+            self.boards.iter().map(|b| cull_box(&b.corners())).collect();
+        let solid_boxes: Vec<ScreenBox> =
+            self.solids.iter().map(|s| cull_box(&s.corners())).collect();
+        let mut row_boards = Vec::with_capacity(self.boards.len());
+        let mut row_solids = Vec::with_capacity(self.solids.len());
+        let mut px_boards = Vec::with_capacity(self.boards.len());
+        let mut px_solids = Vec::with_capacity(self.solids.len());
         for v in 0..h {
+            let vi = i64::from(v);
+            row_boards.clear();
+            row_boards.extend((0..self.boards.len()).filter(|&i| {
+                let b = board_boxes[i];
+                b[2] <= vi && vi <= b[3]
+            }));
+            row_solids.clear();
+            row_solids.extend((0..self.solids.len()).filter(|&i| {
+                let b = solid_boxes[i];
+                b[2] <= vi && vi <= b[3]
+            }));
             let b = (v as f32 + 0.5 - k.cy) / k.fy;
             for u in 0..w {
+                let ui = i64::from(u);
+                px_boards.clear();
+                px_boards.extend(row_boards.iter().copied().filter(|&i| {
+                    let bb = board_boxes[i];
+                    bb[0] <= ui && ui <= bb[1]
+                }));
+                px_solids.clear();
+                px_solids.extend(row_solids.iter().copied().filter(|&i| {
+                    let bb = solid_boxes[i];
+                    bb[0] <= ui && ui <= bb[1]
+                }));
                 let a = (u as f32 + 0.5 - k.cx) / k.fx;
                 // Not normalised: its forward component is 1, so a hit's ray parameter is
                 // its z-depth.
@@ -485,7 +560,8 @@ impl SceneRenderer {
                     forward[1] + a * right[1] + b * down[1],
                     forward[2] + a * right[2] + b * down[2],
                 ];
-                let (t, shade) = self.trace(pose.position, ray, light, k.fx);
+                let (t, shade) =
+                    self.trace(pose.position, ray, light, k.fx, &px_boards, &px_solids);
                 let i = v as usize * w as usize + u as usize;
                 let colour = shade.map(|c| (c * look.gain).clamp(0.0, 255.0));
                 rgb.put_pixel(u, v, image::Rgb(colour.map(|c| c.round() as u8)));
@@ -523,7 +599,15 @@ impl SceneRenderer {
     }
 
     /// The nearest hit along `origin + t·ray` (`t` > 0) and its colour; `t` = ∞ for none.
-    fn trace(&self, origin: [f32; 3], ray: [f32; 3], light: [f32; 3], f: f32) -> (f32, [f32; 3]) {
+    fn trace(
+        &self,
+        origin: [f32; 3],
+        ray: [f32; 3],
+        light: [f32; 3],
+        f: f32,
+        boards: &[usize],
+        solids: &[usize],
+    ) -> (f32, [f32; 3]) {
         let ray_len = dot(ray, ray).sqrt();
         let mut best = f32::INFINITY;
         // Background: a pale ceiling.
@@ -538,7 +622,7 @@ impl SceneRenderer {
                 colour = if check { [150.0; 3] } else { [135.0; 3] };
             }
         }
-        for s in &self.solids {
+        for s in solids.iter().filter_map(|&i| self.solids.get(i)) {
             if let Some((t, n)) = s.hit(origin, ray)
                 && t < best
             {
@@ -552,7 +636,7 @@ impl SceneRenderer {
                 colour = base.map(|c| c * lambert);
             }
         }
-        for b in &self.boards {
+        for b in boards.iter().filter_map(|&i| self.boards.get(i)) {
             let denom = dot(ray, b.normal);
             if denom >= 0.0 {
                 continue; // seen from behind or edge-on
@@ -583,6 +667,18 @@ impl SceneRenderer {
 }
 
 impl Board {
+    fn corners(&self) -> [[f32; 3]; 4] {
+        [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]].map(|[i, j]| {
+            add(
+                self.center,
+                add(
+                    scale(self.u, i * self.half[0]),
+                    scale(self.v, j * self.half[1]),
+                ),
+            )
+        })
+    }
+
     fn facing(center: [f32; 3], facing: f32, offset: f32, half: [f32; 2], tex: GrayImage) -> Self {
         let (s, c) = facing.sin_cos();
         let normal = [c, s, 0.0];
@@ -598,6 +694,40 @@ impl Board {
 }
 
 impl Solid {
+    /// The corners of a box holding it.
+    fn corners(&self) -> Vec<[f32; 3]> {
+        let (footprint, height): (Vec<[f32; 2]>, f32) = match *self {
+            Solid::Wall { a, b, height } => (vec![a, b], height),
+            Solid::Block {
+                center,
+                half,
+                yaw,
+                height,
+            } => {
+                let (s, c) = yaw.sin_cos();
+                let pts = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]].map(|[i, j]| {
+                    let (lx, ly) = (i * half[0], j * half[1]);
+                    [center[0] + c * lx - s * ly, center[1] + s * lx + c * ly]
+                });
+                (pts.to_vec(), height)
+            }
+            Solid::Column {
+                center,
+                radius,
+                height,
+            } => (
+                [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+                    .map(|[i, j]| [center[0] + i * radius, center[1] + j * radius])
+                    .to_vec(),
+                height,
+            ),
+        };
+        footprint
+            .iter()
+            .flat_map(|p| [[p[0], p[1], 0.0], [p[0], p[1], height]])
+            .collect()
+    }
+
     /// The nearest entry `t` > 0 of the ray and the outward normal there.
     fn hit(&self, o: [f32; 3], r: [f32; 3]) -> Option<(f32, [f32; 3])> {
         match *self {
@@ -813,6 +943,38 @@ mod tests {
             scene.render(&behind, &bad, &Look::default()),
             Err(RenderError::BadIntrinsics(_))
         ));
+    }
+
+    #[test]
+    fn culling_by_pixel_rectangles_changes_no_pixel() {
+        let world = builtin_worlds::load("real-store").expect("built in");
+        let scene = SceneRenderer::new(&world, &font()).expect("valid world");
+        let k = small_camera();
+        for (x, y, yaw, pitch) in [
+            (2.0, 2.0, 1.2, 0.3),
+            (4.0, 9.0, -1.6, 0.0),
+            (1.0, 12.0, 0.2, 0.5),
+        ] {
+            let pose = CameraPose {
+                position: [x, y, 1.2],
+                yaw,
+                pitch,
+            };
+            let look = Look::default();
+            let culled = scene
+                .render_culled(&pose, &k, &look, true)
+                .expect("valid camera");
+            let full = scene
+                .render_culled(&pose, &k, &look, false)
+                .expect("valid camera");
+            assert!(culled.rgb == full.rgb, "colour differs at {x}, {y}");
+            let same = culled
+                .depth
+                .iter()
+                .zip(&full.depth)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "depth differs at {x}, {y}");
+        }
     }
 
     #[test]
