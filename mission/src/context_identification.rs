@@ -278,27 +278,49 @@ pub struct Identified {
     pub no_depth: usize,
 }
 
-/// The median finite depth inside the box `[x0, x1) × [y0, y1)` (clipped to the image).
-fn median_depth(depth: &[f32], k: &PinholeIntrinsics, b: [i64; 4]) -> Option<f32> {
+/// The depth pixels of the box `[x0, x1) × [y0, y1)` clipped to the image, `None` where the
+/// image has no depth (not finite, or ≤ 0).
+fn box_depths<'a>(
+    depth: &'a [f32],
+    k: &PinholeIntrinsics,
+    b: [i64; 4],
+) -> impl Iterator<Item = Option<f32>> + 'a {
     let (w, h) = (i64::from(k.width), i64::from(k.height));
     let (x0, y0) = (b[0].clamp(0, w), b[1].clamp(0, h));
     let (x1, y1) = (b[2].clamp(0, w), b[3].clamp(0, h));
-    let mut vals: Vec<f32> = Vec::new();
-    for y in y0..y1 {
-        let row = usize::try_from(y * w).ok()?;
-        for x in x0..x1 {
-            let d = depth.get(row + usize::try_from(x).ok()?).copied();
-            if let Some(d) = d.filter(|d| d.is_finite() && *d > 0.0) {
-                vals.push(d);
-            }
-        }
-    }
+    (y0..y1).flat_map(move |y| {
+        (x0..x1).map(move |x| {
+            usize::try_from(y * w + x)
+                .ok()
+                .and_then(|i| depth.get(i).copied())
+                .filter(|d| d.is_finite() && *d > 0.0)
+        })
+    })
+}
+
+/// The median depth inside the box; `None` when it has none.
+fn median_depth(depth: &[f32], k: &PinholeIntrinsics, b: [i64; 4]) -> Option<f32> {
+    let mut vals: Vec<f32> = box_depths(depth, k, b).flatten().collect();
     if vals.is_empty() {
         return None;
     }
     let mid = vals.len() / 2;
     let (_, m, _) = vals.select_nth_unstable_by(mid, f32::total_cmp);
     Some(*m)
+}
+
+/// The share of the box's pixels with a depth below `limit`; 0 for an empty box.
+fn nearer_share(depth: &[f32], k: &PinholeIntrinsics, b: [i64; 4], limit: f32) -> f32 {
+    let (mut near, mut all) = (0u32, 0u32);
+    for d in box_depths(depth, k, b) {
+        all += 1;
+        near += u32::from(d.is_some_and(|d| d < limit));
+    }
+    if all == 0 {
+        0.0
+    } else {
+        near as f32 / all as f32
+    }
 }
 
 /// One line of a frame, as read, with where it is.
@@ -331,29 +353,6 @@ fn check_frame(depth: &[f32], k: &PinholeIntrinsics) -> Result<(), OcrError> {
         });
     }
     Ok(())
-}
-
-/// The share of the pixels of the box `[x0, x1) × [y0, y1)` (clipped to the image) with a
-/// finite depth below `limit`; 0 for an empty box.
-fn nearer_share(depth: &[f32], k: &PinholeIntrinsics, b: [i64; 4], limit: f32) -> f32 {
-    let (w, h) = (i64::from(k.width), i64::from(k.height));
-    let (x0, y0) = (b[0].clamp(0, w), b[1].clamp(0, h));
-    let (x1, y1) = (b[2].clamp(0, w), b[3].clamp(0, h));
-    let (mut near, mut all) = (0u32, 0u32);
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let d = usize::try_from(y * w + x)
-                .ok()
-                .and_then(|i| depth.get(i).copied());
-            all += 1;
-            near += u32::from(d.is_some_and(|d| d.is_finite() && d > 0.0 && d < limit));
-        }
-    }
-    if all == 0 {
-        0.0
-    } else {
-        near as f32 / all as f32
-    }
 }
 
 /// Steps 2 and 4 on one frame's OCR words, its depth image (row-major z-depth, m; `NaN` or

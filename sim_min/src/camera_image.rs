@@ -225,6 +225,9 @@ struct Board {
     texture: Pyramid,
 }
 
+/// The corners of the square [−1, 1]², counter-clockwise.
+const UNIT_SQUARE: [[f32; 2]; 4] = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]];
+
 /// A flat-shaded occluder.
 #[derive(Clone, Copy, Debug)]
 enum Solid {
@@ -234,8 +237,9 @@ enum Solid {
         b: [f32; 2],
         height: f32,
     },
-    /// An upright box: centre, half sizes, yaw, height.
+    /// An upright box: centre, half sizes, yaw, height, and its footprint's corners.
     Block {
+        footprint: [[f32; 2]; 4],
         center: [f32; 2],
         half: [f32; 2],
         yaw: f32,
@@ -461,6 +465,7 @@ impl SceneRenderer {
                 return Err(bad(format!("shelf {i}"), "geometry not finite"));
             }
             solids.push(Solid::Block {
+                footprint: s.corners(),
                 center: s.center,
                 half: [0.5 * s.size[0], 0.5 * s.size[1]],
                 yaw: s.yaw,
@@ -668,7 +673,7 @@ impl SceneRenderer {
 
 impl Board {
     fn corners(&self) -> [[f32; 3]; 4] {
-        [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]].map(|[i, j]| {
+        UNIT_SQUARE.map(|[i, j]| {
             add(
                 self.center,
                 add(
@@ -699,24 +704,14 @@ impl Solid {
         let (footprint, height): (Vec<[f32; 2]>, f32) = match *self {
             Solid::Wall { a, b, height } => (vec![a, b], height),
             Solid::Block {
-                center,
-                half,
-                yaw,
-                height,
-            } => {
-                let (s, c) = yaw.sin_cos();
-                let pts = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]].map(|[i, j]| {
-                    let (lx, ly) = (i * half[0], j * half[1]);
-                    [center[0] + c * lx - s * ly, center[1] + s * lx + c * ly]
-                });
-                (pts.to_vec(), height)
-            }
+                footprint, height, ..
+            } => (footprint.to_vec(), height),
             Solid::Column {
                 center,
                 radius,
                 height,
             } => (
-                [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+                UNIT_SQUARE
                     .map(|[i, j]| [center[0] + i * radius, center[1] + j * radius])
                     .to_vec(),
                 height,
@@ -756,6 +751,7 @@ impl Solid {
                 half,
                 yaw,
                 height,
+                ..
             } => {
                 // Slabs in the box's frame.
                 let (s, c) = yaw.sin_cos();

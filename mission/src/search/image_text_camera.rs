@@ -79,7 +79,8 @@ pub struct ImageTextCamera {
     scene: SceneRenderer,
     reader: TesseractReader,
     intrinsics: PinholeIntrinsics,
-    height_m: f32,
+    /// The camera in the robot's base frame (strings are lifted there).
+    in_base: CameraPose,
     config: ImageCameraConfig,
     ident: IdentificationConfig,
     dictionary: Vec<&'static str>,
@@ -118,7 +119,11 @@ impl ImageTextCamera {
             scene: SceneRenderer::new(world, &font)?,
             reader: TesseractReader::new(None)?,
             intrinsics: legibility_intrinsics(&camera),
-            height_m: camera.height_m,
+            in_base: CameraPose {
+                position: [0.0, 0.0, camera.height_m],
+                yaw: 0.0,
+                pitch: config.pitch_rad,
+            },
             config,
             ident: IdentificationConfig::default(),
             dictionary,
@@ -136,9 +141,9 @@ impl ImageTextCamera {
         }
         self.next_capture_us = now_us.saturating_add(self.config.period_us.max(1));
         let world_pose = CameraPose {
-            position: [truth.x, truth.y, self.height_m],
+            position: [truth.x, truth.y, self.in_base.position[2]],
             yaw: truth.theta,
-            pitch: self.config.pitch_rad,
+            pitch: self.in_base.pitch,
         };
         let look = Look {
             seed: self.seed ^ (now_us as u64),
@@ -159,17 +164,11 @@ impl ImageTextCamera {
             }
         };
         let ocr_ms = t1.elapsed().as_secs_f64() * 1e3;
-        // Lifted in the robot's base frame: the camera's pose there.
-        let in_base = CameraPose {
-            position: [0.0, 0.0, self.height_m],
-            yaw: 0.0,
-            pitch: self.config.pitch_rad,
-        };
         let Ok(found) = identify(
             &words,
             &frame.depth,
             &self.intrinsics,
-            &in_base,
+            &self.in_base,
             &self.dictionary,
             &self.ident,
         ) else {
