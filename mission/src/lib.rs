@@ -19,6 +19,8 @@ pub mod mcap_replay;
 pub mod navigation;
 pub mod odometry_sync;
 pub mod pose2d;
+#[cfg(feature = "apriltag")]
+pub mod product_detection;
 pub mod random_forest;
 pub mod relations;
 pub mod ros_replay;
@@ -36,5 +38,7 @@ pub mod sim_run;
 #[cfg(feature = "sim")]
 pub mod slam_experiment;
 pub mod slam_experiment_report;
+#[cfg(all(feature = "apriltag", feature = "sim"))]
+pub mod tag_image_trials;
 pub mod timestamp;
 pub mod tum;

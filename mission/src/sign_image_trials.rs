@@ -20,8 +20,9 @@
 use crate::context_identification::{IdentificationConfig, OcrError, TesseractReader, read_lines};
 use contextslam_core::product_match::NormalizedText;
 use contextslam_sim::camera_image::{
-    CameraPose, Look, RenderError, SceneRenderer, legibility_intrinsics,
+    CameraPose, RenderError, SceneRenderer, legibility_intrinsics,
 };
+pub use contextslam_sim::camera_image::{NamedLook, standard_looks};
 use contextslam_sim::sensors::{LegibilityCameraConfig, TextSource, text_targets};
 use contextslam_sim::world::{Sign, World};
 use std::time::Instant;
@@ -39,46 +40,6 @@ pub enum TrialError {
     /// The world's text is malformed.
     #[error("world text: {0}")]
     Text(String),
-}
-
-/// A named look, for the tables.
-#[derive(Clone, Copy, Debug)]
-pub struct NamedLook {
-    /// Its name in the tables.
-    pub name: &'static str,
-    /// The look.
-    pub look: Look,
-}
-
-/// The looks of the figures: even light, dim and noisy, over-exposed, blurred.
-#[must_use]
-pub fn standard_looks() -> Vec<NamedLook> {
-    let even = Look::default();
-    vec![
-        NamedLook {
-            name: "even",
-            look: even,
-        },
-        NamedLook {
-            name: "dim",
-            look: Look {
-                gain: 0.35,
-                noise_sigma: 4.0,
-                ..even
-            },
-        },
-        NamedLook {
-            name: "bright",
-            look: Look { gain: 1.6, ..even },
-        },
-        NamedLook {
-            name: "blur",
-            look: Look {
-                blur_sigma_px: 1.5,
-                ..even
-            },
-        },
-    ]
 }
 
 /// One image's outcome.

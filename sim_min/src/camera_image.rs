@@ -9,8 +9,10 @@
 //! on the same heights as [`crate::sensors::text_targets`] places them, a line too wide for
 //! its board is narrowed to fit; a sign's board has a border of half a letter height around
 //! the `size` its strings are spaced over). Walls (to their height), shelves (boxes to their height) and
-//! pillars (cylinders) are flat-shaded occluders; the floor is a grey plane. People and product
-//! tags are not drawn (product tags stay with the geometric tag camera).
+//! pillars (cylinders) are flat-shaded occluders; the floor is a grey plane. Product tags are
+//! drawn when the caller gives their printed patterns ([`SceneRenderer::add_tags`]: the
+//! simulator does not hold a tag family's codebook; the detector's library does). People are
+//! not drawn.
 //!
 //! # The camera
 //! A pinhole camera ([`PinholeIntrinsics`], no lens distortion) at a [`CameraPose`] (position, yaw,
@@ -70,6 +72,14 @@ pub enum RenderError {
         /// What is wrong.
         reason: &'static str,
     },
+    /// A product tag that cannot be drawn.
+    #[error("tag {id}: {reason}")]
+    BadTag {
+        /// The tag's id.
+        id: u32,
+        /// What is wrong.
+        reason: String,
+    },
     /// Intrinsics that describe no camera.
     #[error("camera intrinsics {0:?}: need 1..=8192 px sides, finite positive focal lengths")]
     BadIntrinsics(PinholeIntrinsics),
@@ -104,6 +114,22 @@ pub fn legibility_intrinsics(c: &crate::sensors::LegibilityCameraConfig) -> Pinh
     }
 }
 
+/// One of the torso cameras the tag camera models (`c.hfov_rad` is all three together: one
+/// ahead, one to each side), rendered at 640 × 480 with square pixels.
+#[must_use]
+pub fn tag_camera_intrinsics(c: &crate::sensors::TagCameraConfig) -> PinholeIntrinsics {
+    let (w, h) = (640_u32, 480_u32);
+    let f = 0.5 * w as f32 / (c.hfov_rad / 6.0).tan();
+    PinholeIntrinsics {
+        width: w,
+        height: h,
+        fx: f,
+        fy: f,
+        cx: w as f32 * 0.5,
+        cy: h as f32 * 0.5,
+    }
+}
+
 /// Lighting, blur, noise and depth dropouts of a frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Look {
@@ -133,6 +159,46 @@ impl Default for Look {
             seed: 1,
         }
     }
+}
+
+/// A named look, for the tables.
+#[derive(Clone, Copy, Debug)]
+pub struct NamedLook {
+    /// Its name in the tables.
+    pub name: &'static str,
+    /// The look.
+    pub look: Look,
+}
+
+/// The looks of the image figures (OCR and tags): even light, dim and noisy, over-exposed, blurred.
+#[must_use]
+pub fn standard_looks() -> Vec<NamedLook> {
+    let even = Look::default();
+    vec![
+        NamedLook {
+            name: "even",
+            look: even,
+        },
+        NamedLook {
+            name: "dim",
+            look: Look {
+                gain: 0.35,
+                noise_sigma: 4.0,
+                ..even
+            },
+        },
+        NamedLook {
+            name: "bright",
+            look: Look { gain: 1.6, ..even },
+        },
+        NamedLook {
+            name: "blur",
+            look: Look {
+                blur_sigma_px: 1.5,
+                ..even
+            },
+        },
+    ]
 }
 
 /// One rendered frame.
@@ -252,6 +318,37 @@ enum Solid {
         height: f32,
     },
 }
+
+/// A product tag as printed, for [`SceneRenderer::add_tags`]: `cells × cells` squares,
+/// row-major from the top left as the tag is seen from its front, `true` for black. The tag's
+/// size (the edge its pose is estimated from) is that of its central black square, `black_cells`
+/// cells on a side.
+///
+/// Invariant: `black.len() == cells²`, `0 < black_cells <= cells`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TagPrint {
+    /// Cells on a side of the whole print.
+    pub cells: u32,
+    /// Cells on a side of the black square.
+    pub black_cells: u32,
+    /// The cells, row-major from the top left, `true` black.
+    pub black: Vec<bool>,
+}
+
+impl TagPrint {
+    /// Whether the invariant holds.
+    #[must_use]
+    pub fn is_valid(&self) -> bool {
+        self.black_cells > 0
+            && self.black_cells <= self.cells
+            && self.cells <= 64
+            && self.black.len() == (self.cells * self.cells) as usize
+    }
+}
+
+/// Texels per printed cell of a tag's texture: its edges stay sharp down to the closest range a
+/// tag camera focuses at.
+const TEXELS_PER_TAG_CELL: u32 = 16;
 
 /// The world as the renderer draws it.
 #[derive(Clone, Debug)]
@@ -483,6 +580,72 @@ impl SceneRenderer {
             });
         }
         Ok(SceneRenderer { boards, solids })
+    }
+
+    /// Adds the world's product tags, each printed as `print(id)` with its black square
+    /// `tag_size_m` on a side, centred where [`crate::sensors::tag_targets`] places it (on its
+    /// shelf face, facing out), upright. Returns how many were added.
+    ///
+    /// # Errors
+    /// [`RenderError::BadTag`] for a tag that names a missing shelf or has non-finite geometry,
+    /// whose id has no print, or whose print breaks [`TagPrint`]'s invariant; a `tag_size_m`
+    /// that is not finite and positive is reported against the first tag. Nothing is added then.
+    pub fn add_tags(
+        &mut self,
+        world: &World,
+        tag_size_m: f32,
+        print: impl Fn(u32) -> Option<TagPrint>,
+    ) -> Result<usize, RenderError> {
+        let targets = crate::sensors::tag_targets(world).map_err(|e| RenderError::BadTag {
+            id: match &e {
+                crate::sensors::SensorError::UnknownShelf { tag, .. } => *tag,
+                _ => world.tags.first().map_or(0, |t| t.id),
+            },
+            reason: e.to_string(),
+        })?;
+        let mut boards = Vec::with_capacity(targets.len());
+        for t in &targets {
+            if !(tag_size_m.is_finite() && tag_size_m > 0.0) {
+                return Err(RenderError::BadTag {
+                    id: t.id,
+                    reason: format!("tag size {tag_size_m} m is not finite and positive"),
+                });
+            }
+            let Some(p) = print(t.id) else {
+                return Err(RenderError::BadTag {
+                    id: t.id,
+                    reason: "the tag family has no code for this id".to_owned(),
+                });
+            };
+            if !p.is_valid() {
+                return Err(RenderError::BadTag {
+                    id: t.id,
+                    reason: format!(
+                        "print of {} cells with a {}-cell black square and {} values",
+                        p.cells,
+                        p.black_cells,
+                        p.black.len()
+                    ),
+                });
+            }
+            let side = p.cells * TEXELS_PER_TAG_CELL;
+            let texture = GrayImage::from_fn(side, side, |x, y| {
+                let cell = (y / TEXELS_PER_TAG_CELL) * p.cells + x / TEXELS_PER_TAG_CELL;
+                let black = p.black.get(cell as usize).copied().unwrap_or(false);
+                Luma([if black { 20 } else { 235 }])
+            });
+            let half = 0.5 * tag_size_m * p.cells as f32 / p.black_cells as f32;
+            boards.push(Board::facing(
+                t.position,
+                t.facing,
+                0.0,
+                [half, half],
+                texture,
+            ));
+        }
+        let n = boards.len();
+        self.boards.extend(boards);
+        Ok(n)
     }
 
     /// Renders one frame.

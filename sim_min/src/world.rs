@@ -151,6 +151,12 @@ pub enum ShelfFace {
     Right,
 }
 
+/// The edge of every product tag's black square (m), the size AprilTag's pose estimate uses: a
+/// tag36h11 print of 10 × 10 cells whose black square is 8 cells, so the print with its white
+/// quiet zone is 0.125 m, a shelf-edge label. Not a world-file field: a store prints its tags
+/// at one size, and the detector is configured with it.
+pub const PRODUCT_TAG_SIZE_M: f32 = 0.1;
+
 /// A product tag (the paper's AprilTag) on a shelf face.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -184,8 +184,9 @@ fn a_frame_gives_dictionary_strings_at_their_places_despite_depth_holes() {
 }
 
 /// The closed loop on images (`--perception images`): §5.2.2's first real-store list found
-/// with every string coming from Tesseract, the robot home without a collision, and every
-/// landmark aisle detection saw a string of the product dictionary.
+/// with every string coming from Tesseract and every tag from the AprilTag detector, the robot
+/// home without a collision, and every landmark aisle detection saw a string of the product
+/// dictionary.
 #[test]
 fn the_closed_loop_on_rendered_images_finds_the_real_store_list() {
     use contextslam_mission::search::search_command::{Perception, SearchOptions, run_search};
@@ -207,6 +208,14 @@ fn the_closed_loop_on_rendered_images_finds_the_real_store_list() {
     assert!(camera["frames"].as_u64().unwrap_or(0) > 20, "{camera}");
     assert!(camera["strings"].as_u64().unwrap_or(0) > 20, "{camera}");
     assert_eq!(camera["errors"].as_u64(), Some(0), "{camera}");
+    // The products were found on tags the AprilTag detector read in rendered frames.
+    let tags = r
+        .image_tag_camera
+        .as_ref()
+        .expect("the image tag camera ran");
+    assert!(tags["frames"].as_u64().unwrap_or(0) > 60, "{tags}");
+    assert!(tags["tags"].as_u64().unwrap_or(0) > 10, "{tags}");
+    assert_eq!(tags["errors"].as_u64(), Some(0), "{tags}");
     let catalogue = Catalogue::load(&default_catalogue_path()).expect("committed catalogue");
     let terms = catalogue.dictionary();
     for a in &r.aisles {

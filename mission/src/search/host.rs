@@ -66,6 +66,10 @@ mod sim_host {
         /// simulator's geometric one.
         #[cfg(feature = "ocr")]
         pub image_text: Option<crate::search::image_text_camera::ImageTextCamera>,
+        /// `--perception images`: the tag camera of rendered frames and the AprilTag detector,
+        /// in place of the simulator's geometric one.
+        #[cfg(feature = "apriltag")]
+        pub image_tags: Option<crate::search::image_tag_camera::ImageTagCamera>,
         next_truth: i64,
     }
 
@@ -82,6 +86,8 @@ mod sim_host {
                 print_events: false,
                 #[cfg(feature = "ocr")]
                 image_text: None,
+                #[cfg(feature = "apriltag")]
+                image_tags: None,
                 next_truth: 0,
             }
         }
@@ -136,7 +142,13 @@ mod sim_host {
     impl TagCamera for SimHost {
         type Error = SimDeviceError;
         fn poll_tags(&mut self, out: &mut [TagSighting]) -> Result<Polled, Self::Error> {
-            let polled = self.sim.poll_tags(out)?;
+            #[allow(unused_mut)]
+            let mut polled = self.sim.poll_tags(out)?;
+            #[cfg(feature = "apriltag")]
+            if let Some(camera) = &mut self.image_tags {
+                // The geometric camera's sightings (just polled) are dropped.
+                polled = camera.poll(self.sim.time().micros(), out);
+            }
             for s in out.iter().take(polled.written) {
                 self.judge.tag_delivered(s.id);
             }
@@ -166,6 +178,10 @@ mod sim_host {
                 let now = self.sim.time().micros();
                 #[cfg(feature = "ocr")]
                 if let Some(camera) = &mut self.image_text {
+                    camera.step(now, self.sim.truth());
+                }
+                #[cfg(feature = "apriltag")]
+                if let Some(camera) = &mut self.image_tags {
                     camera.step(now, self.sim.truth());
                 }
                 if now >= self.next_truth {

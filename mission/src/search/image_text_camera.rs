@@ -17,6 +17,7 @@
 //! stays geometric).
 
 use crate::context_identification::{IdentificationConfig, OcrError, TesseractReader, identify};
+use crate::search::delivery_queue::DeliveryQueue;
 use contextslam_core::geometry::Pose2;
 use contextslam_core::time::Timestamp;
 use contextslam_hal::{CameraPose, PinholeIntrinsics, Polled, TextSighting};
@@ -26,7 +27,6 @@ use contextslam_sim::camera_image::{
 use contextslam_sim::sensors::LegibilityCameraConfig;
 use contextslam_sim::world::World;
 use serde::Serialize;
-use std::collections::VecDeque;
 use std::time::Instant;
 
 /// The image camera's settings.
@@ -85,7 +85,7 @@ pub struct ImageTextCamera {
     ident: IdentificationConfig,
     dictionary: Vec<&'static str>,
     next_capture_us: i64,
-    queue: VecDeque<(i64, TextSighting)>,
+    queue: DeliveryQueue<TextSighting>,
     seed: u64,
     /// What it did.
     pub stats: ImageCameraStats,
@@ -128,7 +128,7 @@ impl ImageTextCamera {
             ident: IdentificationConfig::default(),
             dictionary,
             next_capture_us: 0,
-            queue: VecDeque::new(),
+            queue: DeliveryQueue::default(),
             seed,
             stats: ImageCameraStats::default(),
         })
@@ -187,26 +187,13 @@ impl ImageTextCamera {
         for o in &found.observations {
             if let Some(s) = o.sighting(Timestamp(now_us), &self.ident) {
                 self.stats.strings += 1;
-                self.queue.push_back((release, s));
+                self.queue.push(release, s);
             }
         }
     }
 
     /// The sightings released by `now_us`, into `out` from its start.
     pub fn poll(&mut self, now_us: i64, out: &mut [TextSighting]) -> Polled {
-        let mut polled = Polled::default();
-        let mut slots = out.iter_mut();
-        while self.queue.front().is_some_and(|(t, _)| *t <= now_us) {
-            let Some((_, s)) = self.queue.pop_front() else {
-                break;
-            };
-            if let Some(slot) = slots.next() {
-                *slot = s;
-                polled.written += 1;
-            } else {
-                polled.dropped += 1;
-            }
-        }
-        polled
+        self.queue.poll(now_us, out)
     }
 }

@@ -11,6 +11,8 @@
 //! | [`revisit`] | the second visit: a saved map's landmarks and products checked, the map updated |
 //! | [`bench_revisit`] | `contextslam bench revisit`: second visits to unchanged and changed stores |
 //! | `image_text_camera` (features `sim`, `ocr`) | `--perception images`: rendered frames read by Tesseract as the text camera |
+//! | `image_tag_camera` (features `sim`, `apriltag`) | `--perception images`: rendered frames searched by the AprilTag detector as the tag camera |
+//! | `delivery_queue` (feature `sim`) | the image cameras' sightings held until their latency has passed |
 
 #[cfg(feature = "sim")]
 pub mod bench_revisit;
@@ -18,7 +20,11 @@ pub mod bench_revisit;
 pub mod bench_search;
 pub mod catalogue;
 pub mod context_map_svg;
+#[cfg(feature = "sim")]
+pub mod delivery_queue;
 pub mod host;
+#[cfg(all(feature = "sim", feature = "apriltag"))]
+pub mod image_tag_camera;
 #[cfg(all(feature = "sim", feature = "ocr"))]
 pub mod image_text_camera;
 pub mod mission_loop;

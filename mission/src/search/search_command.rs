@@ -78,7 +78,9 @@ pub enum Perception {
     /// The simulator's camera: the strings legible from the robot's pose, with noise.
     #[default]
     Geometric,
-    /// Rendered RGB-D frames read by Tesseract (`search::image_text_camera`; the `ocr` feature).
+    /// Rendered frames: RGB-D read by Tesseract as the text camera
+    /// (`search::image_text_camera`), RGB searched by the AprilTag detector as the tag camera
+    /// (`search::image_tag_camera`); the `ocr` and `apriltag` features.
     Images,
 }
 
@@ -106,15 +108,27 @@ impl Default for SearchOptions {
     }
 }
 
-#[cfg(feature = "ocr")]
+#[cfg(all(feature = "ocr", feature = "apriltag"))]
 fn image_camera_stats(host: &SimHost) -> Option<serde_json::Value> {
     host.image_text
         .as_ref()
         .and_then(|c| serde_json::to_value(&c.stats).ok())
 }
 
-#[cfg(not(feature = "ocr"))]
+#[cfg(all(feature = "ocr", feature = "apriltag"))]
+fn image_tag_camera_stats(host: &SimHost) -> Option<serde_json::Value> {
+    host.image_tags
+        .as_ref()
+        .and_then(|c| serde_json::to_value(&c.stats).ok())
+}
+
+#[cfg(not(all(feature = "ocr", feature = "apriltag")))]
 fn image_camera_stats(_host: &SimHost) -> Option<serde_json::Value> {
+    None
+}
+
+#[cfg(not(all(feature = "ocr", feature = "apriltag")))]
+fn image_tag_camera_stats(_host: &SimHost) -> Option<serde_json::Value> {
     None
 }
 
@@ -323,6 +337,9 @@ pub struct SearchReport {
     /// With `--perception images`: frames, strings and times of the image camera
     /// (`search::image_text_camera::ImageCameraStats`).
     pub image_camera: Option<serde_json::Value>,
+    /// With `--perception images`: frames, tags and times of the image tag camera
+    /// (`search::image_tag_camera::ImageTagCameraStats`).
+    pub image_tag_camera: Option<serde_json::Value>,
 }
 
 /// `report.json` → `relocalization`: how the robot found itself in the saved map.
@@ -536,8 +553,9 @@ pub fn run_search_with(
     let mut host = SimHost::new(sim, world.clone(), judge);
     match options.perception {
         Perception::Geometric => {}
-        #[cfg(feature = "ocr")]
+        #[cfg(all(feature = "ocr", feature = "apriltag"))]
         Perception::Images => {
+            use crate::search::image_tag_camera::{ImageTagCamera, ImageTagCameraConfig};
             use crate::search::image_text_camera::{ImageCameraConfig, ImageTextCamera};
             let camera = ImageTextCamera::new(
                 &world,
@@ -547,11 +565,15 @@ pub fn run_search_with(
             )
             .map_err(|e| SearchError::BadOption(format!("--perception images: {e}")))?;
             host.image_text = Some(camera);
+            let tags =
+                ImageTagCamera::new(&world, ImageTagCameraConfig::default(), options.world_seed)
+                    .map_err(|e| SearchError::BadOption(format!("--perception images: {e}")))?;
+            host.image_tags = Some(tags);
         }
-        #[cfg(not(feature = "ocr"))]
+        #[cfg(not(all(feature = "ocr", feature = "apriltag")))]
         Perception::Images => {
             return Err(SearchError::BadOption(
-                "--perception images: this build has no OCR (build with `--features ocr`)".into(),
+                "--perception images: this build has no OCR or no AprilTag detector (build with `--features ocr,apriltag`)".into(),
             ));
         }
     }
@@ -734,6 +756,7 @@ pub fn run_search_with(
         relocalization,
         perception: options.perception,
         image_camera: image_camera_stats(&host),
+        image_tag_camera: image_tag_camera_stats(&host),
         revisit: (visits_before > 0).then(|| {
             let l = outcome.visit.landmark_verdicts();
             let p = outcome.visit.product_verdicts();
