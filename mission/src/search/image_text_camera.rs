@@ -13,8 +13,8 @@
 //! it never counts in a tick's compute: on a robot it runs on a thread of its own, as the
 //! filter does.
 //!
-//! Not drawn: people (they do not hide signs in these frames), product tags (the tag camera
-//! stays geometric).
+//! Not drawn: people (they do not hide signs in these frames), product tags (the image tag
+//! camera, `search::image_tag_camera`, renders frames of its own with them).
 
 use crate::context_identification::{IdentificationConfig, OcrError, TesseractReader, identify};
 use crate::search::delivery_queue::DeliveryQueue;
