@@ -218,6 +218,9 @@ impl TagDetection {
 }
 
 /// What one image gave.
+///
+/// Invariant: every decoded quad is kept, weak or of a bad pose:
+/// `decoded == detections.len() + weak + bad_pose`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TagsFound {
     /// The tags kept.
@@ -229,6 +232,18 @@ pub struct TagsFound {
     /// Dropped for a pose behind the camera, seen from the back, or off its corners.
     pub bad_pose: usize,
 }
+
+impl TagsFound {
+    /// Whether the invariant holds.
+    #[must_use]
+    pub fn is_valid(&self) -> bool {
+        self.decoded == self.detections.len() + self.weak + self.bad_pose
+    }
+}
+
+/// The smallest image side searched (px): a tag36h11 print is 10 cells across, and below a
+/// pixel per cell nothing can be decoded. A smaller image has no tags.
+pub const MIN_SIDE_PX: u32 = 10;
 
 /// The AprilTag detector with its decoder (kept per image size) and its one-thread pool.
 pub struct TagDetector {
@@ -308,6 +323,10 @@ impl TagDetector {
                 width,
                 height,
             });
+        }
+        if width < MIN_SIDE_PX || height < MIN_SIDE_PX {
+            // No tag fits (and the library refuses images below its 4-px tile).
+            return Ok(TagsFound::default());
         }
         let size = ImageSize {
             width: width as usize,
@@ -408,11 +427,12 @@ fn tag_pose(
     }
     let t = best.pose.translation;
     let r = best.pose.rotation.to_cols_array();
-    // Column 2 of the rotation is the tag's z (into the tag) in the optical frame.
+    // Column 2 of the rotation is the tag's z (into the tag) in the optical frame. The printed
+    // side faces the camera when that axis points away from it, along the line of sight `t`.
     let into = [r[6], r[7], r[8]];
-    let toward_camera = -(into[0] * t.x + into[1] * t.y + into[2] * t.z);
+    let printed_side_seen = into[0] * t.x + into[1] * t.y + into[2] * t.z > 0.0;
     let in_front = object.iter().all(|p| best.pose.transform_point(p).z > 0.0);
-    if !(in_front && toward_camera < 0.0 && t.z > 0.0) {
+    if !(in_front && printed_side_seen && t.z > 0.0) {
         return None;
     }
     let center_optical = [t.x as f32, t.y as f32, t.z as f32];
@@ -624,6 +644,47 @@ mod tests {
         ] {
             let e = TagDetector::new(cfg).unwrap_err().to_string();
             assert!(e.contains(field), "{e}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Any image, of any size from one pixel up, blocky or noisy: the detector answers, and
+        /// what it keeps adds up and lies in front of the camera.
+        #[test]
+        fn detect_is_total(
+            w in 1u32..96,
+            h in 1u32..96,
+            cell in 1u32..12,
+            seed in proptest::prelude::any::<u64>(),
+        ) {
+            let mut d = TagDetector::new(ProductDetectionConfig::default()).unwrap();
+            let mut state = seed | 1;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            let blocks: Vec<u8> = (0..(w / cell + 1) * (h / cell + 1))
+                .map(|_| if next() & 1 == 0 { 20 } else { 235 })
+                .collect();
+            let img = GrayImage::from_fn(w, h, |x, y| {
+                image::Luma([blocks[((y / cell) * (w / cell + 1) + x / cell) as usize]])
+            });
+            let k = PinholeIntrinsics {
+                width: w,
+                height: h,
+                fx: 50.0,
+                fy: 50.0,
+                cx: w as f32 * 0.5,
+                cy: h as f32 * 0.5,
+            };
+            let pose = CameraPose { position: [0.0, 0.0, 0.6], yaw: 0.0, pitch: 0.0 };
+            let found = d.detect(&img, &k, &pose).unwrap();
+            proptest::prop_assert!(found.is_valid(), "{:?}", found);
+            for t in &found.detections {
+                proptest::prop_assert!(t.center_optical[2] > 0.0);
+            }
         }
     }
 
