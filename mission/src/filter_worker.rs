@@ -594,44 +594,49 @@ impl WorkerState<'_> {
     }
 
     fn snapshot_map(&self, best: usize) -> Option<Arc<MapSnapshot>> {
-        let grid = self.filter.grid(best)?;
-        let layout = *grid.layout();
-        let b = self.bbox?;
-        let params = DownsampleParams::default();
-        let res = layout.resolution();
-        let o = layout.origin();
-        let lo = |v: f32, o: f32| (((v - WINDOW_MARGIN_M - o) / res).floor().max(0.0)) as u32;
-        let x0 = lo(b[0], o[0]) / params.factor * params.factor;
-        let y0 = lo(b[1], o[1]) / params.factor * params.factor;
-        let x1 =
-            (((b[2] + WINDOW_MARGIN_M - o[0]) / res).ceil().max(0.0) as u32).min(layout.cells_x());
-        let y1 =
-            (((b[3] + WINDOW_MARGIN_M - o[1]) / res).ceil().max(0.0) as u32).min(layout.cells_y());
-        let width = (x1.saturating_sub(x0)).div_ceil(params.factor).max(1);
-        let height = (y1.saturating_sub(y0)).div_ceil(params.factor).max(1);
-        let mut cells = vec![CellState::Unknown; (width as usize) * (height as usize)];
-        let g = downsample(&grid, x0, y0, width, height, &params, &mut cells).ok()?;
-        let (resolution, origin) = (g.resolution(), g.origin());
-        let landmarks = self
-            .filter
-            .landmarks(best)
-            .iter()
-            .filter_map(|l| {
-                let text = self.filter.text(l.text)?;
-                let m = l.ekf.mean();
-                let c = l.ekf.covariance();
-                Some((text.to_owned(), [m[0], m[1]], c[(0, 0)] + c[(1, 1)]))
-            })
-            .collect();
-        Some(Arc::new(MapSnapshot {
-            cells,
-            width,
-            height,
-            resolution,
-            origin,
-            landmarks,
-        }))
+        map_snapshot(&self.filter, best, self.bbox?).map(Arc::new)
     }
+}
+
+/// Particle `best`'s context map over `bbox` (min x, min y, max x, max y, m) with a margin of
+/// [`WINDOW_MARGIN_M`], at the planning grid's resolution: what the planners and the recording
+/// read. `None` for a particle without a grid or a window outside it.
+#[must_use]
+pub fn map_snapshot(filter: &ContextSlam<'_>, best: usize, bbox: [f32; 4]) -> Option<MapSnapshot> {
+    let grid = filter.grid(best)?;
+    let layout = *grid.layout();
+    let b = bbox;
+    let params = DownsampleParams::default();
+    let res = layout.resolution();
+    let o = layout.origin();
+    let lo = |v: f32, o: f32| (((v - WINDOW_MARGIN_M - o) / res).floor().max(0.0)) as u32;
+    let x0 = lo(b[0], o[0]) / params.factor * params.factor;
+    let y0 = lo(b[1], o[1]) / params.factor * params.factor;
+    let x1 = (((b[2] + WINDOW_MARGIN_M - o[0]) / res).ceil().max(0.0) as u32).min(layout.cells_x());
+    let y1 = (((b[3] + WINDOW_MARGIN_M - o[1]) / res).ceil().max(0.0) as u32).min(layout.cells_y());
+    let width = (x1.saturating_sub(x0)).div_ceil(params.factor).max(1);
+    let height = (y1.saturating_sub(y0)).div_ceil(params.factor).max(1);
+    let mut cells = vec![CellState::Unknown; (width as usize) * (height as usize)];
+    let g = downsample(&grid, x0, y0, width, height, &params, &mut cells).ok()?;
+    let (resolution, origin) = (g.resolution(), g.origin());
+    let landmarks = filter
+        .landmarks(best)
+        .iter()
+        .filter_map(|l| {
+            let text = filter.text(l.text)?;
+            let m = l.ekf.mean();
+            let c = l.ekf.covariance();
+            Some((text.to_owned(), [m[0], m[1]], c[(0, 0)] + c[(1, 1)]))
+        })
+        .collect();
+    Some(MapSnapshot {
+        cells,
+        width,
+        height,
+        resolution,
+        origin,
+        landmarks,
+    })
 }
 
 /// Starts `filter` in the saved map; returns the map's known area (min x, min y, max x, max y)

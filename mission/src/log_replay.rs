@@ -12,7 +12,9 @@
 
 use crate::carmen::{CarmenError, CarmenReader, LaserRecord, Record};
 use crate::filter_memory::FilterMemory;
+use crate::filter_worker::map_snapshot;
 use crate::map_output::OccupancyImage;
+use crate::mcap_recording::Recorder;
 use crate::odometry_sync::{OdometrySync, SyncCounts};
 use crate::pose2d::Pose2d;
 use crate::settings::Settings;
@@ -345,6 +347,23 @@ pub fn replay_with<S: RecordSource>(
     options: &ReplayOptions,
     open: impl FnOnce() -> Result<S, ReplayError>,
 ) -> Result<ReplayOutput, ReplayError> {
+    replay_recorded(path, settings, options, open, None)
+}
+
+/// How far past the robot's path the recorded map window reaches (m): the range of walls a
+/// 2D lidar maps from inside a building.
+const RECORDED_MAP_REACH_M: f32 = 10.0;
+
+/// [`replay_with`], writing to `record` (`map --record`) as it goes: each scan at its stamp,
+/// the causal pose as `/tf`, the best particle's map and landmarks when the recorder's map
+/// period has passed, and the final best particle's trajectory at the end.
+pub fn replay_recorded<S: RecordSource>(
+    path: &Path,
+    settings: &Settings,
+    options: &ReplayOptions,
+    open: impl FnOnce() -> Result<S, ReplayError>,
+    mut record: Option<&mut Recorder>,
+) -> Result<ReplayOutput, ReplayError> {
     let file = path.display().to_string();
     let mut settings = *settings;
     if let Some(n) = options.particles {
@@ -404,6 +423,7 @@ pub fn replay_with<S: RecordSource>(
     };
     let mut lasers = OdometrySync::new(held, settings.carmen.interpolate_odometry);
     let mut since_bar = 0u32;
+    let mut path_box: Option<[f32; 4]> = None;
     while let Some(item) = lasers.next() {
         let rec = match item {
             Ok(l) => l,
@@ -475,7 +495,23 @@ pub fn replay_with<S: RecordSource>(
             .particle(best)
             .map(|p| from_core(&p.pose))
             .unwrap_or_default();
-        online.push((rec.ipc_timestamp, best_pose.compose(&since_update)));
+        let causal = best_pose.compose(&since_update);
+        online.push((rec.ipc_timestamp, causal));
+        if let Some(r) = record.as_deref_mut() {
+            let stamp = rec.ipc_timestamp.0;
+            r.scan(stamp, scan.geometry(), &readings);
+            r.transform(stamp, to_core(&causal));
+            let p = to_core(&best_pose);
+            let reach = RECORDED_MAP_REACH_M;
+            let b = path_box.get_or_insert([p.x, p.y, p.x, p.y]);
+            *b = [b[0].min(p.x), b[1].min(p.y), b[2].max(p.x), b[3].max(p.y)];
+            let window = [b[0] - reach, b[1] - reach, b[2] + reach, b[3] + reach];
+            if r.map_due(stamp)
+                && let Some(m) = map_snapshot(f, best, window)
+            {
+                r.map(stamp, &m);
+            }
+        }
         metas.push(ReadingMeta {
             stamp: rec.ipc_timestamp,
             update,
@@ -499,18 +535,15 @@ pub fn replay_with<S: RecordSource>(
             *slot = Some(from_core(&p));
         }
     });
-    let trajectory = metas
-        .iter()
-        .map(|m| {
-            let at_update = path
-                .get(m.update as usize)
-                .copied()
-                .flatten()
-                .unwrap_or_default();
-            (m.stamp, at_update.compose(&m.since_update))
-        })
-        .collect();
+    let trajectory = trajectory_of(&metas, &path).collect();
     let map = f.grid(best).and_then(|g| OccupancyImage::from_grid(&g, 10));
+    if let Some(r) = record {
+        let end = t_max.max(0);
+        let estimate: Vec<(i64, Pose2)> = trajectory_of(&metas, &path)
+            .map(|(t, p)| (t.0, to_core(&p)))
+            .collect();
+        r.trajectory(end, &estimate);
+    }
     let (_, peak_tiles) = f.tiles_in_use();
     let (_, peak_nodes) = f.trajectory_nodes_in_use();
     let filter_stats = *f.stats();
@@ -542,6 +575,22 @@ pub fn replay_with<S: RecordSource>(
         settings,
         odometry_sync,
         warnings,
+    })
+}
+
+/// Each reading's pose on the final best particle's path: its pose at the reading's update
+/// composed with the odometry since.
+fn trajectory_of<'a>(
+    metas: &'a [ReadingMeta],
+    path: &'a [Option<Pose2d>],
+) -> impl Iterator<Item = (Timestamp, Pose2d)> + 'a {
+    metas.iter().map(|m| {
+        let at_update = path
+            .get(m.update as usize)
+            .copied()
+            .flatten()
+            .unwrap_or_default();
+        (m.stamp, at_update.compose(&m.since_update))
     })
 }
 

@@ -3,7 +3,6 @@
 use clap::{Args, Parser, Subcommand};
 use contextslam_mission::eval::evaluate;
 use contextslam_mission::log_replay::ReplayOptions;
-use contextslam_mission::map_command::run_map;
 use contextslam_mission::relations::read_relations;
 use contextslam_mission::settings::{Settings, default_config_path};
 use contextslam_mission::tum::read_tum;
@@ -111,8 +110,9 @@ struct SearchArgs {
     /// aisles, landmarks, plan, state, and the estimated and true paths.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
-    /// Where the robot's strings come from: the simulator's geometric text camera, or rendered
-    /// RGB-D frames read by Tesseract (needs a build with `--features ocr`).
+    /// Where the robot's strings and tags come from: the simulator's geometric cameras, or
+    /// rendered frames read by Tesseract and searched by the AprilTag detector (needs a build
+    /// with `--features ocr,apriltag`).
     #[arg(long, value_enum, default_value = "geometric")]
     perception: contextslam_mission::search::search_command::Perception,
 }
@@ -157,12 +157,7 @@ fn search(a: SearchArgs) -> Result<(), String> {
     write_search_outputs(&run, &a.out).map_err(|e| e.to_string())?;
     out(&result_table(&run.report))?;
     if let Some(r) = &run.recording {
-        let messages: u64 = r.messages.values().sum();
-        out(&format!(
-            "recorded {} ({messages} messages, {:.1} MB)",
-            r.path.display(),
-            r.bytes as f64 / 1e6
-        ))?;
+        out(&r.to_string())?;
     }
     out(&format!("wrote {}", a.out.join("report.json").display()))
 }
@@ -611,6 +606,10 @@ struct MapArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Record the replay to FILE (MCAP, for Foxglove Studio): every scan, the causal pose, the
+    /// best particle's map and landmarks every 10 s of log, and the final trajectory.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -661,26 +660,20 @@ fn run(cli: Cli) -> Result<(), String> {
             let bag = a.bag.as_ref();
             #[cfg(not(feature = "rosbag"))]
             let bag: Option<&PathBuf> = None;
-            let (recording, mapped) = match (&a.log, &a.mcap, bag) {
-                (Some(log), _, _) => (log, run_map(log, &a.out, &settings, &options)),
-                (None, Some(mcap), _) => {
-                    let mapped = contextslam_mission::map_command::run_map_mcap(
-                        mcap, &topics, &a.out, &settings, &options,
-                    );
-                    (mcap, mapped)
-                }
+            use contextslam_mission::map_command::{MapSource, run_map_source};
+            let source = match (&a.log, &a.mcap, bag) {
+                (Some(log), _, _) => MapSource::Carmen(log),
+                (None, Some(mcap), _) => MapSource::Mcap(mcap, &topics),
                 #[cfg(feature = "rosbag")]
-                (None, None, Some(bag)) => {
-                    let mapped = contextslam_mission::map_command::run_map_bag(
-                        bag, &topics, &a.out, &settings, &options,
-                    );
-                    (bag, mapped)
-                }
+                (None, None, Some(bag)) => MapSource::Bag(bag, &topics),
                 // clap requires one of them.
                 _ if cfg!(feature = "rosbag") => return Err("give --log, --mcap or --bag".into()),
                 _ => return Err("give --log or --mcap".into()),
             };
-            let (replay, s) = mapped.map_err(|e| e.to_string())?;
+            let recording = source.path().to_path_buf();
+            let (replay, s, recorded) =
+                run_map_source(source, &a.out, &settings, &options, a.record.as_deref())
+                    .map_err(|e| e.to_string())?;
             for w in &replay.warnings {
                 eprintln!("warning: {w}");
             }
@@ -700,6 +693,9 @@ fn run(cli: Cli) -> Result<(), String> {
                     .map(|b| format!("{:.1} MiB", b as f64 / 1048576.0))
                     .unwrap_or_else(|| "n/a".into()),
             ))?;
+            if let Some(r) = &recorded {
+                out(&r.to_string())?;
+            }
             out(&format!("wrote {}", a.out.display()))?;
             Ok(())
         }

@@ -2,10 +2,13 @@
 //! the map (PGM + YAML + PNG) and `stats.json` into the output directory.
 
 use crate::atomic_file::{OutputError, write_atomic};
-use crate::log_replay::{ReplayError, ReplayOptions, ReplayOutput, replay_carmen};
-use crate::mcap_replay::{McapTopics, replay_mcap};
+use crate::carmen::CarmenReader;
+use crate::log_replay::{ReplayError, ReplayOptions, ReplayOutput, replay_recorded};
+use crate::mcap_recording::{RecordError, RecordSummary, Recorder};
+use crate::mcap_replay::{McapFile, McapTopics};
+use crate::ros_replay::replay_ros_recorded;
 #[cfg(feature = "rosbag")]
-use crate::rosbag_replay::{BagTopics, replay_bag};
+use crate::rosbag_replay::{BagFile, BagTopics};
 use crate::run_stats::MapRunStats;
 use crate::settings::Settings;
 use crate::tum::write_tum;
@@ -20,6 +23,9 @@ pub enum MapCommandError {
     /// An output could not be written.
     #[error(transparent)]
     Output(#[from] OutputError),
+    /// The recording (`--record`) could not be written.
+    #[error(transparent)]
+    Record(#[from] RecordError),
     /// The output directory could not be created.
     #[error("cannot create the output directory `{path}`: {source}")]
     OutDir {
@@ -30,6 +36,78 @@ pub enum MapCommandError {
     },
 }
 
+/// What `contextslam map` reads.
+#[derive(Clone, Copy, Debug)]
+pub enum MapSource<'a> {
+    /// A CARMEN log.
+    Carmen(&'a Path),
+    /// A ROS 2 MCAP recording, scans and odometry on the topics.
+    Mcap(&'a Path, &'a McapTopics),
+    /// A ROS 1 bag, scans and odometry on the topics.
+    #[cfg(feature = "rosbag")]
+    Bag(&'a Path, &'a BagTopics),
+}
+
+impl MapSource<'_> {
+    /// The recording's file.
+    #[must_use]
+    pub fn path(&self) -> &Path {
+        match self {
+            MapSource::Carmen(p) | MapSource::Mcap(p, _) => p,
+            #[cfg(feature = "rosbag")]
+            MapSource::Bag(p, _) => p,
+        }
+    }
+}
+
+/// Log time between two maps in a `map --record` recording (µs): a long log's recording stays
+/// tens of megabytes (one map a second, as a search records, would be a gigabyte for the
+/// 45-minute Intel log).
+pub const MAP_RECORD_PERIOD_US: i64 = 10_000_000;
+
+/// Replays `source`, writes every output into `out_dir` and, with `record`, an MCAP recording
+/// of the replay for Foxglove (scans, the causal pose, the best particle's map and landmarks,
+/// the final trajectory). Returns the statistics written and the recording's summary.
+pub fn run_map_source(
+    source: MapSource<'_>,
+    out_dir: &Path,
+    settings: &Settings,
+    options: &ReplayOptions,
+    record: Option<&Path>,
+) -> Result<(ReplayOutput, MapRunStats, Option<RecordSummary>), MapCommandError> {
+    std::fs::create_dir_all(out_dir).map_err(|source| MapCommandError::OutDir {
+        path: out_dir.display().to_string(),
+        source,
+    })?;
+    let mut recorder = match record {
+        Some(p) => Some(Recorder::create(p)?.with_map_period(MAP_RECORD_PERIOD_US)),
+        None => None,
+    };
+    let rec = recorder.as_mut();
+    let out = match source {
+        MapSource::Carmen(log) => replay_recorded(
+            log,
+            settings,
+            options,
+            || CarmenReader::open(log).map_err(ReplayError::from),
+            rec,
+        )?,
+        MapSource::Mcap(path, topics) => {
+            replay_ros_recorded::<McapFile>(path, topics, settings, options, rec)?
+        }
+        #[cfg(feature = "rosbag")]
+        MapSource::Bag(path, topics) => {
+            replay_ros_recorded::<BagFile>(path, topics, settings, options, rec)?
+        }
+    };
+    let stats = write_outputs(source.path(), out_dir, &out, options.seed)?;
+    let summary = match recorder {
+        Some(r) => Some(r.finish()?),
+        None => None,
+    };
+    Ok((out, stats, summary))
+}
+
 /// Replays the CARMEN log `log` and writes every output into `out_dir`. Returns the
 /// statistics written.
 pub fn run_map(
@@ -38,9 +116,7 @@ pub fn run_map(
     settings: &Settings,
     options: &ReplayOptions,
 ) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    map_with(log, out_dir, options, || {
-        replay_carmen(log, settings, options)
-    })
+    run_map_source(MapSource::Carmen(log), out_dir, settings, options, None).map(|(o, s, _)| (o, s))
 }
 
 /// Replays the ROS 2 MCAP recording `recording` (scans and odometry on `topics`) and writes
@@ -52,9 +128,14 @@ pub fn run_map_mcap(
     settings: &Settings,
     options: &ReplayOptions,
 ) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    map_with(recording, out_dir, options, || {
-        replay_mcap(recording, topics, settings, options)
-    })
+    run_map_source(
+        MapSource::Mcap(recording, topics),
+        out_dir,
+        settings,
+        options,
+        None,
+    )
+    .map(|(o, s, _)| (o, s))
 }
 
 /// Replays the ROS 1 bag `bag` (scans and odometry on `topics`) and writes the same outputs
@@ -67,23 +148,14 @@ pub fn run_map_bag(
     settings: &Settings,
     options: &ReplayOptions,
 ) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    map_with(bag, out_dir, options, || {
-        replay_bag(bag, topics, settings, options)
-    })
-}
-
-fn map_with(
-    recording: &Path,
-    out_dir: &Path,
-    options: &ReplayOptions,
-    replay: impl FnOnce() -> Result<ReplayOutput, ReplayError>,
-) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    std::fs::create_dir_all(out_dir).map_err(|source| MapCommandError::OutDir {
-        path: out_dir.display().to_string(),
-        source,
-    })?;
-    let out = replay()?;
-    write_outputs(recording, out_dir, &out, options.seed).map(|stats| (out, stats))
+    run_map_source(
+        MapSource::Bag(bag, topics),
+        out_dir,
+        settings,
+        options,
+        None,
+    )
+    .map(|(o, s, _)| (o, s))
 }
 
 /// Writes the outputs of a finished replay.

@@ -129,6 +129,19 @@ pub struct RecordSummary {
     pub messages: BTreeMap<String, u64>,
 }
 
+impl std::fmt::Display for RecordSummary {
+    /// `recorded PATH (N messages, S MB)`, as the commands print it.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let messages: u64 = self.messages.values().sum();
+        write!(
+            f,
+            "recorded {} ({messages} messages, {:.1} MB)",
+            self.path.display(),
+            self.bytes as f64 / 1e6
+        )
+    }
+}
+
 /// The channels: topic and schema (name, JSON schema).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 enum Topic {
@@ -682,6 +695,7 @@ pub struct Recorder {
     buffer: Vec<u8>,
     ranges: Vec<f32>,
     last_map_us: Option<i64>,
+    map_period_us: i64,
     last_landmarks: Option<Vec<(String, [f32; 2], f32)>>,
     last_aisles: Option<Vec<AisleKey>>,
     last_plan: Option<Vec<[f32; 2]>>,
@@ -722,11 +736,28 @@ impl Recorder {
             buffer: Vec::new(),
             ranges: Vec::new(),
             last_map_us: None,
+            map_period_us: MAP_PERIOD_US,
             last_landmarks: None,
             last_aisles: None,
             last_plan: None,
             last_state: None,
         })
+    }
+
+    /// Records a map at most once per `period_us` (at least 1 µs) instead of
+    /// [`MAP_PERIOD_US`]: `map --record` keeps a long recording's maps to one per 10 s of log.
+    #[must_use]
+    pub fn with_map_period(mut self, period_us: i64) -> Recorder {
+        self.map_period_us = period_us.max(1);
+        self
+    }
+
+    /// Whether [`Recorder::map`] at `now_us` would record (a caller can skip making the
+    /// snapshot when not).
+    #[must_use]
+    pub fn map_due(&self, now_us: i64) -> bool {
+        self.last_map_us
+            .is_none_or(|t| now_us.saturating_sub(t) >= self.map_period_us)
     }
 
     /// The destination.
@@ -825,12 +856,10 @@ impl Recorder {
     }
 
     /// `/map` (and `/landmarks` when they changed): the best particle's map at `now_us`,
-    /// unless one was recorded less than [`MAP_PERIOD_US`] before. True when it was recorded.
+    /// unless one was recorded less than the map period ([`MAP_PERIOD_US`] unless set by
+    /// [`Recorder::with_map_period`]) before. True when it was recorded.
     pub fn map(&mut self, now_us: i64, map: &MapSnapshot) -> bool {
-        if self
-            .last_map_us
-            .is_some_and(|t| now_us.saturating_sub(t) < MAP_PERIOD_US)
-        {
+        if !self.map_due(now_us) {
             return false;
         }
         self.last_map_us = Some(now_us);

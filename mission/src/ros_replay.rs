@@ -15,7 +15,7 @@
 //!   maximum range, the warnings for scans without odometry or without a mounting.
 
 use crate::carmen::{LaserRecord, OdomRecord, Record};
-use crate::log_replay::{RecordSource, ReplayError, ReplayOptions, ReplayOutput, replay_with};
+use crate::log_replay::{RecordSource, ReplayError, ReplayOptions, ReplayOutput};
 use crate::pose2d::Pose2d;
 use crate::settings::Settings;
 use crate::timestamp::Timestamp;
@@ -784,9 +784,25 @@ pub fn replay_ros<M: RosMessages>(
     settings: &Settings,
     options: &ReplayOptions,
 ) -> Result<ReplayOutput, ReplayError> {
-    replay_with(path, settings, options, || {
-        RosRecords::<M>::open(path, topics).map_err(Into::into)
-    })
+    replay_ros_recorded::<M>(path, topics, settings, options, None)
+}
+
+/// [`replay_ros`], writing to `record` as it goes
+/// ([`crate::log_replay::replay_recorded`]).
+pub fn replay_ros_recorded<M: RosMessages>(
+    path: &Path,
+    topics: &RosTopics,
+    settings: &Settings,
+    options: &ReplayOptions,
+    record: Option<&mut crate::mcap_recording::Recorder>,
+) -> Result<ReplayOutput, ReplayError> {
+    crate::log_replay::replay_recorded(
+        path,
+        settings,
+        options,
+        || RosRecords::<M>::open(path, topics).map_err(Into::into),
+        record,
+    )
 }
 
 #[cfg(test)]

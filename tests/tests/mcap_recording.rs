@@ -268,3 +268,105 @@ fn recording_does_not_change_the_mission() {
     let rows = |run: &SearchRun| serde_json::to_value(&run.trace).unwrap();
     assert_eq!(rows(&plain), rows(&recorded));
 }
+
+/// `contextslam map --record`: the first 6 000 lines of the Intel log mapped and recorded. The
+/// file holds one `/scan` and one `/tf` per reading, a map every 10 s of log (at most) that
+/// matches the last one's shape, and the final trajectory with one pose per reading; the
+/// mapping's outputs are those of the same replay unrecorded.
+#[test]
+fn a_recorded_map_holds_every_scan_pose_and_the_growing_map() {
+    use contextslam_mission::log_replay::ReplayOptions;
+    use contextslam_mission::map_command::{MAP_RECORD_PERIOD_US, MapSource, run_map_source};
+    use std::io::{BufRead, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("intel-head.clf");
+    {
+        let full = std::fs::File::open(contextslam_tests::shared_data("intel/intel.clf"))
+            .expect("../shared/data holds the Intel log");
+        let mut head = std::fs::File::create(&log).unwrap();
+        for line in std::io::BufReader::new(full).lines().take(6000) {
+            writeln!(head, "{}", line.unwrap()).unwrap();
+        }
+    }
+    let settings = committed_settings();
+    let options = ReplayOptions::default();
+    let file = dir.path().join("map.mcap");
+    let (replay, stats, summary) = run_map_source(
+        MapSource::Carmen(&log),
+        &dir.path().join("recorded"),
+        &settings,
+        &options,
+        Some(&file),
+    )
+    .expect("maps and records");
+    let (plain, plain_stats, none) = run_map_source(
+        MapSource::Carmen(&log),
+        &dir.path().join("plain"),
+        &settings,
+        &options,
+        None,
+    )
+    .expect("maps");
+    assert!(none.is_none());
+    assert_eq!(
+        replay.trajectory, plain.trajectory,
+        "recording changed the map"
+    );
+    assert_eq!(stats.readings, plain_stats.readings);
+    let summary = summary.expect("a recording was asked for");
+    let bytes = std::fs::read(&file).expect("the recording is at the destination");
+    assert_eq!(summary.bytes, bytes.len() as u64);
+
+    let messages: Vec<mcap::Message<'static>> = MessageStream::new(&bytes)
+        .expect("the file reads")
+        .collect::<Result<_, _>>()
+        .expect("every message reads");
+    let of = |topic: &str| -> Vec<&mcap::Message<'static>> {
+        messages
+            .iter()
+            .filter(|m| m.channel.topic == topic)
+            .collect()
+    };
+    let topics: BTreeSet<&str> = messages.iter().map(|m| m.channel.topic.as_str()).collect();
+    assert_eq!(
+        topics,
+        ["/scan", "/tf", "/map", "/landmarks", "/trajectory"]
+            .into_iter()
+            .filter(|t| *t != "/landmarks" || !of("/landmarks").is_empty())
+            .collect()
+    );
+    let readings = replay.trajectory.len();
+    assert!(readings > 1000, "{readings} readings");
+    assert_eq!(of("/scan").len(), readings);
+    assert_eq!(of("/tf").len(), readings);
+    let maps = of("/map");
+    let span_us = (replay.log_seconds * 1e6) as i64;
+    assert!(
+        !maps.is_empty() && maps.len() as i64 <= span_us / MAP_RECORD_PERIOD_US + 1,
+        "{} maps over {span_us} µs",
+        maps.len()
+    );
+    for pair in maps.windows(2) {
+        assert!(pair[1].log_time - pair[0].log_time >= MAP_RECORD_PERIOD_US as u64 * 1000);
+    }
+    let last: Value = serde_json::from_slice(&maps[maps.len() - 1].data).unwrap();
+    let columns = last["column_count"].as_u64().unwrap() as usize;
+    let cells = decode_base64(last["data"].as_str().unwrap());
+    assert!(columns > 10 && cells.len().is_multiple_of(columns) && cells.len() / columns > 10);
+    assert!(cells.contains(&OCCUPANCY_OCCUPIED) && cells.contains(&OCCUPANCY_FREE));
+    let trajectory = of("/trajectory");
+    assert_eq!(trajectory.len(), 1);
+    let t: Value = serde_json::from_slice(&trajectory[0].data).unwrap();
+    let poses = t["poses"].as_array().unwrap();
+    assert_eq!(poses.len(), readings);
+    let (x, y) = (
+        poses[readings - 1]["position"]["x"].as_f64().unwrap(),
+        poses[readings - 1]["position"]["y"].as_f64().unwrap(),
+    );
+    let end = replay.trajectory[readings - 1].1;
+    assert!((x - end.x).abs() < 1e-4 && (y - end.y).abs() < 1e-4);
+    // The scan of the first reading is the log's first laser line's.
+    let scan: Value = serde_json::from_slice(&of("/scan")[0].data).unwrap();
+    assert_eq!(scan["frame_id"], "base_link");
+    assert!(scan["ranges"].as_array().unwrap().len() >= 180);
+}
