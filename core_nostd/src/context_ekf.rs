@@ -47,6 +47,21 @@ impl RangeBearing {
             && within(self.sigma_bearing, SIGMA_BEARING_BOUNDS)
     }
 
+    /// The range and bearing of the point `(x, y)` of the robot's frame (a sighting lifted
+    /// from an image onto the floor plane), with these σ; `None` for a point that is not
+    /// finite or within 1 mm of the robot's vertical axis. The σ are not checked here:
+    /// [`RangeBearing::is_valid`] does.
+    #[must_use]
+    pub fn of_point(x: f32, y: f32, sigma_range: f32, sigma_bearing: f32) -> Option<Self> {
+        let range = libm::hypotf(x, y);
+        (range.is_finite() && range > 1e-3).then(|| RangeBearing {
+            range,
+            bearing: libm::atan2f(y, x),
+            sigma_range,
+            sigma_bearing,
+        })
+    }
+
     /// The measurement noise `R` (Eq. 16).
     #[must_use]
     pub fn noise(&self) -> Matrix2<f32> {
@@ -243,6 +258,17 @@ mod tests {
     extern crate std;
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_point_gives_its_range_and_bearing_and_the_origin_none() {
+        let m = RangeBearing::of_point(0.0, 2.0, 0.05, 0.01).unwrap();
+        assert!((m.range - 2.0).abs() < 1e-6);
+        assert!((m.bearing - core::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert!(m.is_valid());
+        assert!(RangeBearing::of_point(0.0, 0.0005, 0.05, 0.01).is_none());
+        assert!(RangeBearing::of_point(f32::NAN, 1.0, 0.05, 0.01).is_none());
+        assert!(RangeBearing::of_point(f32::INFINITY, 1.0, 0.05, 0.01).is_none());
+    }
 
     #[test]
     fn measurement_model_matches_geometry() {

@@ -241,21 +241,20 @@ impl TextObservation {
     /// than the filter's `TEXT_MAX_BYTES` or a point on the robot's own vertical axis.
     #[must_use]
     pub fn sighting(&self, stamp: Timestamp, cfg: &IdentificationConfig) -> Option<TextSighting> {
-        let range = self.point[0].hypot(self.point[1]);
-        if range.is_nan() || range <= 1e-3 || self.text.len() > TEXT_MAX_BYTES {
+        if self.text.len() > TEXT_MAX_BYTES {
             return None;
         }
+        let measurement = RangeBearing::of_point(
+            self.point[0],
+            self.point[1],
+            cfg.sigma_range_base + cfg.sigma_range_per_m2 * self.depth * self.depth,
+            cfg.sigma_bearing,
+        )?;
         let mut text = heapless::String::new();
         text.push_str(&self.text).ok()?;
         Some(TextSighting {
             text,
-            measurement: RangeBearing {
-                range,
-                bearing: self.point[1].atan2(self.point[0]),
-                sigma_range: cfg.sigma_range_base
-                    + cfg.sigma_range_per_m2 * self.depth * self.depth,
-                sigma_bearing: cfg.sigma_bearing,
-            },
+            measurement,
             stamp,
         })
     }

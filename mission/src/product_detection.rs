@@ -199,19 +199,15 @@ impl TagDetection {
     /// robot's own vertical axis.
     #[must_use]
     pub fn sighting(&self, stamp: Timestamp, cfg: &ProductDetectionConfig) -> Option<TagSighting> {
-        let range = self.position[0].hypot(self.position[1]);
-        if !(range.is_finite() && range > 1e-3) {
-            return None;
-        }
         let z = self.center_optical[2];
         Some(TagSighting {
             id: self.id,
-            measurement: RangeBearing {
-                range,
-                bearing: self.position[1].atan2(self.position[0]),
-                sigma_range: cfg.sigma_range_base + cfg.sigma_range_per_m2 * z * z,
-                sigma_bearing: cfg.sigma_bearing,
-            },
+            measurement: RangeBearing::of_point(
+                self.position[0],
+                self.position[1],
+                cfg.sigma_range_base + cfg.sigma_range_per_m2 * z * z,
+                cfg.sigma_bearing,
+            )?,
             stamp,
         })
     }

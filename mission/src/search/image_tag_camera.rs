@@ -150,15 +150,10 @@ impl ImageTagCamera {
         }
         self.next_capture_us = now_us.saturating_add(self.config.period_us.max(1));
         let release = now_us.saturating_add(self.config.latency_us);
-        let (s, c) = truth.theta.sin_cos();
         for (i, cam) in self.in_base.iter().enumerate() {
-            let p = cam.position;
+            let [x, y] = truth.transform_point([cam.position[0], cam.position[1]]);
             let world_pose = CameraPose {
-                position: [
-                    truth.x + c * p[0] - s * p[1],
-                    truth.y + s * p[0] + c * p[1],
-                    p[2],
-                ],
+                position: [x, y, cam.position[2]],
                 yaw: truth.theta + cam.yaw,
                 pitch: cam.pitch,
             };
