@@ -5,7 +5,7 @@
 
 use crate::eval::{EvalReport, evaluate};
 use crate::log_replay::ReplayOptions;
-use crate::map_command::{MapCommandError, run_map};
+use crate::map_command::{MapCommandError, MapSource, run_map_source};
 use crate::relations::{RelationsError, read_relations};
 use crate::settings::Settings;
 use serde::Serialize;
@@ -87,7 +87,9 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Runs every `(log, seed)`; `data` holds `<log>/<log>.clf` and `.relations`.
+/// Runs every `(log, seed)`; `data` holds `<log>/<log>.clf` and `.relations`. With `record`,
+/// each run is recorded for Foxglove as `OUT/LOG_seedN/recording.mcap`.
+#[allow(clippy::too_many_arguments)] // The command's options, each its own meaning.
 pub fn bench_logs(
     data: &Path,
     logs: &[String],
@@ -96,6 +98,7 @@ pub fn bench_logs(
     settings: &Settings,
     base: &ReplayOptions,
     threads: usize,
+    record: bool,
 ) -> Result<Vec<LogSummary>, BenchError> {
     let jobs: Vec<(String, u64)> = logs
         .iter()
@@ -124,7 +127,7 @@ pub fn bench_logs(
                         j
                     };
                     let Some((log, seed)) = job else { break };
-                    let r = run_one(data, &log, seed, out, settings, base);
+                    let r = run_one(data, &log, seed, out, settings, base, record);
                     bar.inc(1);
                     results
                         .lock()
@@ -172,6 +175,7 @@ fn run_one(
     out: &Path,
     settings: &Settings,
     base: &ReplayOptions,
+    record: bool,
 ) -> Result<RunFigures, BenchError> {
     let clf = data.join(log).join(format!("{log}.clf"));
     let rel = read_relations(&data.join(log).join(format!("{log}.relations")))?;
@@ -181,7 +185,15 @@ fn run_one(
         progress: false,
         ..*base
     };
-    let (replay, stats) = run_map(&clf, &dir, settings, &options)?;
+    let recording = dir.join("recording.mcap");
+    let (replay, stats, _) = run_map_source(
+        MapSource::Carmen(&clf),
+        &dir,
+        settings,
+        &options,
+        record.then_some(recording.as_path()),
+        None,
+    )?;
     let eval = evaluate(&replay.trajectory, &rel);
     let (Some(t), Some(r)) = (eval.translational, eval.rotational) else {
         return Err(BenchError::NoMatch(log.to_string()));

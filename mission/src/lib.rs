@@ -9,6 +9,7 @@ pub mod context_map_file;
 pub mod eval;
 pub mod filter_memory;
 pub mod filter_worker;
+pub mod foxglove_live;
 #[cfg(feature = "sim")]
 pub mod leg_training;
 pub mod log_replay;

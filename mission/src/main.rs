@@ -110,6 +110,12 @@ struct SearchArgs {
     /// aisles, landmarks, plan, state, and the estimated and true paths.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    #[command(flatten)]
+    live: LiveArgs,
+    /// Pace the simulation to the wall clock (it otherwise runs as fast as it computes, several
+    /// times real time): for watching --live at the robot's own speed.
+    #[arg(long)]
+    realtime: bool,
     /// Where the robot's strings and tags come from: the simulator's geometric cameras, or
     /// rendered frames read by Tesseract and searched by the AprilTag detector (needs a build
     /// with `--features ocr,apriltag`).
@@ -151,6 +157,8 @@ fn search(a: SearchArgs) -> Result<(), String> {
             }
         },
         record: a.record,
+        live: a.live.options()?,
+        realtime: a.realtime,
         perception: a.perception,
     };
     let run = run_search(&settings, &options).map_err(|e| e.to_string())?;
@@ -342,6 +350,10 @@ struct BenchRunArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Record every search for Foxglove (MCAP, as `search --record`): bench search writes
+    /// DIR/recordings/GROUP-K.mcap, bench revisit DIR/stores/SEED/VISIT/recording.mcap.
+    #[arg(long)]
+    record: bool,
 }
 
 #[cfg(feature = "sim")]
@@ -359,6 +371,7 @@ fn bench_revisit(a: BenchRevisitArgs) -> Result<(), String> {
         catalogue: a.run.catalogue,
         progress: !a.run.quiet,
         relocalization_trials: a.relocalization_trials,
+        record: a.run.record,
     };
     let figures = run_bench_revisit(&settings, &options).map_err(|e| e.to_string())?;
     out(&figures_table(&figures))?;
@@ -400,6 +413,7 @@ fn bench_search(a: BenchSearchArgs) -> Result<(), String> {
         catalogue: a.run.catalogue,
         progress: !a.run.quiet,
         perception: a.perception,
+        record: a.run.record,
     };
     let value = run_bench_search(&settings, &options).map_err(|e| e.to_string())?;
     out(&figures_table(&value))?;
@@ -455,6 +469,9 @@ struct BenchLogsArgs {
     /// Configuration file (default: config/contextslam.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Record every run for Foxglove (MCAP, as `map --record`) as DIR/LOG_seedN/recording.mcap.
+    #[arg(long)]
+    record: bool,
 }
 
 #[cfg(feature = "sim")]
@@ -610,6 +627,39 @@ struct MapArgs {
     /// best particle's map and landmarks every 10 s of log, and the final trajectory.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    #[command(flatten)]
+    live: LiveArgs,
+}
+
+/// `--live [ADDR]` and `--live-wait SECS`, for every command that can record.
+#[derive(Args)]
+struct LiveArgs {
+    /// Serve what --record writes live, over Foxglove's WebSocket protocol, on ADDR (a
+    /// loopback address; 127.0.0.1:8765 when no ADDR is given) while the run goes: open
+    /// Foxglove → "Open connection" → Foxglove WebSocket → ws://ADDR. Needs a build with
+    /// `--features live`.
+    #[arg(
+        long,
+        value_name = "ADDR",
+        num_args = 0..=1,
+        default_missing_value = contextslam_mission::foxglove_live::DEFAULT_ADDR
+    )]
+    live: Option<String>,
+    /// With --live: before starting, wait up to SECS for a client to subscribe.
+    #[arg(long, value_name = "SECS", default_value_t = 0.0, requires = "live")]
+    live_wait: f64,
+}
+
+impl LiveArgs {
+    fn options(&self) -> Result<Option<contextslam_mission::foxglove_live::LiveOptions>, String> {
+        self.live
+            .as_deref()
+            .map(|addr| {
+                contextslam_mission::foxglove_live::LiveOptions::parse(addr, self.live_wait)
+            })
+            .transpose()
+            .map_err(|e| e.to_string())
+    }
 }
 
 #[derive(Subcommand)]
@@ -671,9 +721,15 @@ fn run(cli: Cli) -> Result<(), String> {
                 _ => return Err("give --log or --mcap".into()),
             };
             let recording = source.path().to_path_buf();
-            let (replay, s, recorded) =
-                run_map_source(source, &a.out, &settings, &options, a.record.as_deref())
-                    .map_err(|e| e.to_string())?;
+            let (replay, s, recorded) = run_map_source(
+                source,
+                &a.out,
+                &settings,
+                &options,
+                a.record.as_deref(),
+                a.live.options()?.as_ref(),
+            )
+            .map_err(|e| e.to_string())?;
             for w in &replay.warnings {
                 eprintln!("warning: {w}");
             }
@@ -818,6 +874,7 @@ fn bench_logs(a: BenchLogsArgs) -> Result<(), String> {
         linear_update,
         angular_update,
         config,
+        record,
     } = a;
     let config = config.unwrap_or_else(default_config_path);
     let settings = Settings::load(&config).map_err(|e| e.to_string())?;
@@ -832,7 +889,7 @@ fn bench_logs(a: BenchLogsArgs) -> Result<(), String> {
         ..ReplayOptions::default()
     };
     let summaries = contextslam_mission::bench_logs::bench_logs(
-        &data, &logs, &seeds, &dir, &settings, &base, threads,
+        &data, &logs, &seeds, &dir, &settings, &base, threads, record,
     )
     .map_err(|e| e.to_string())?;
     out(

@@ -3,8 +3,9 @@
 
 use crate::atomic_file::{OutputError, write_atomic};
 use crate::carmen::CarmenReader;
+use crate::foxglove_live::LiveOptions;
 use crate::log_replay::{ReplayError, ReplayOptions, ReplayOutput, replay_recorded};
-use crate::mcap_recording::{RecordError, RecordSummary, Recorder};
+use crate::mcap_recording::{RecordError, Recorded, Recorder};
 use crate::mcap_replay::{McapFile, McapTopics};
 use crate::ros_replay::replay_ros_recorded;
 #[cfg(feature = "rosbag")]
@@ -23,7 +24,8 @@ pub enum MapCommandError {
     /// An output could not be written.
     #[error(transparent)]
     Output(#[from] OutputError),
-    /// The recording (`--record`) could not be written.
+    /// The recording (`--record`) could not be written, or the live server (`--live`) could
+    /// not start.
     #[error(transparent)]
     Record(#[from] RecordError),
     /// The output directory could not be created.
@@ -74,15 +76,14 @@ pub fn run_map_source(
     settings: &Settings,
     options: &ReplayOptions,
     record: Option<&Path>,
-) -> Result<(ReplayOutput, MapRunStats, Option<RecordSummary>), MapCommandError> {
+    live: Option<&LiveOptions>,
+) -> Result<(ReplayOutput, MapRunStats, Option<Recorded>), MapCommandError> {
     std::fs::create_dir_all(out_dir).map_err(|source| MapCommandError::OutDir {
         path: out_dir.display().to_string(),
         source,
     })?;
-    let mut recorder = match record {
-        Some(p) => Some(Recorder::create(p)?.with_map_period(MAP_RECORD_PERIOD_US)),
-        None => None,
-    };
+    let mut recorder =
+        Recorder::open(record, live)?.map(|r| r.with_map_period(MAP_RECORD_PERIOD_US));
     let rec = recorder.as_mut();
     let out = match source {
         MapSource::Carmen(log) => replay_recorded(
@@ -116,7 +117,15 @@ pub fn run_map(
     settings: &Settings,
     options: &ReplayOptions,
 ) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    run_map_source(MapSource::Carmen(log), out_dir, settings, options, None).map(|(o, s, _)| (o, s))
+    run_map_source(
+        MapSource::Carmen(log),
+        out_dir,
+        settings,
+        options,
+        None,
+        None,
+    )
+    .map(|(o, s, _)| (o, s))
 }
 
 /// Replays the ROS 2 MCAP recording `recording` (scans and odometry on `topics`) and writes
@@ -133,6 +142,7 @@ pub fn run_map_mcap(
         out_dir,
         settings,
         options,
+        None,
         None,
     )
     .map(|(o, s, _)| (o, s))
@@ -153,6 +163,7 @@ pub fn run_map_bag(
         out_dir,
         settings,
         options,
+        None,
         None,
     )
     .map(|(o, s, _)| (o, s))

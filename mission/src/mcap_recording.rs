@@ -26,8 +26,15 @@
 //! A recording must not stop the robot: a write that fails is remembered, later writes are
 //! skipped, and the first failure is returned by [`Recorder::finish`] (the destination is then
 //! left as it was).
+//!
+//! The same messages can be served live (`--live`): [`Recorder::open`] with [`LiveOptions`]
+//! starts a [`LiveServer`] (Foxglove's WebSocket protocol, [`crate::foxglove_live`]) that
+//! advertises every topic above at once and publishes each message as it is recorded, with the
+//! map, landmarks, aisles, plan, state and final paths latched for late subscribers and `/tf`'s
+//! time as the server's clock. A recorder may write a file, serve, or both.
 
 use crate::filter_worker::MapSnapshot;
+use crate::foxglove_live::{LiveError, LiveOptions, LiveServer, LiveSummary};
 use contextslam_core::aisle_detection::Aisle;
 use contextslam_core::planning_grid::CellState;
 use contextslam_core::{BeamReading, Pose2, ScanGeometry};
@@ -92,6 +99,9 @@ pub enum RecordError {
     /// The temporary file could not be made, synced or renamed into place.
     #[error(transparent)]
     Output(#[from] crate::atomic_file::OutputError),
+    /// The live server could not be started.
+    #[error(transparent)]
+    Live(#[from] LiveError),
     /// A message could not be encoded as JSON.
     #[error("cannot record `{}`: encoding a {topic} message: {source}", path.display())]
     Json {
@@ -106,14 +116,15 @@ pub enum RecordError {
 }
 
 impl RecordError {
-    /// The destination that could not be written.
+    /// The destination that could not be written (`None`: the live server failed).
     #[must_use]
-    pub fn path(&self) -> &Path {
+    pub fn path(&self) -> Option<&Path> {
         match self {
             RecordError::Io { path, .. }
             | RecordError::Mcap { path, .. }
-            | RecordError::Json { path, .. } => path,
-            RecordError::Output(e) => e.path(),
+            | RecordError::Json { path, .. } => Some(path),
+            RecordError::Output(e) => Some(e.path()),
+            RecordError::Live(_) => None,
         }
     }
 }
@@ -142,6 +153,29 @@ impl std::fmt::Display for RecordSummary {
     }
 }
 
+/// What a recorder made: the file's summary, the live server's, or both.
+#[derive(Clone, Debug, Default)]
+pub struct Recorded {
+    /// The MCAP file (`--record`).
+    pub file: Option<RecordSummary>,
+    /// The live server (`--live`).
+    pub live: Option<LiveSummary>,
+}
+
+impl std::fmt::Display for Recorded {
+    /// One line for each, as the commands print them.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut lines = Vec::new();
+        if let Some(file) = &self.file {
+            lines.push(file.to_string());
+        }
+        if let Some(live) = &self.live {
+            lines.push(live.to_string());
+        }
+        write!(f, "{}", lines.join("\n"))
+    }
+}
+
 /// The channels: topic and schema (name, JSON schema).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 enum Topic {
@@ -158,6 +192,25 @@ enum Topic {
 }
 
 impl Topic {
+    const ALL: [Topic; 10] = [
+        Topic::Scan,
+        Topic::Map,
+        Topic::Tf,
+        Topic::Trajectory,
+        Topic::Truth,
+        Topic::Landmarks,
+        Topic::Aisles,
+        Topic::People,
+        Topic::Plan,
+        Topic::State,
+    ];
+
+    /// Whether the topic's last message is the state to show (kept for a live client that
+    /// subscribes later), rather than one of a stream.
+    fn latched(self) -> bool {
+        !matches!(self, Topic::Scan | Topic::Tf | Topic::People)
+    }
+
     fn name(self) -> &'static str {
         match self {
             Topic::Scan => "/scan",
@@ -685,10 +738,13 @@ type AisleKey = (u16, [[f32; 2]; 2], [[f32; 2]; 2]);
 
 /// The MCAP recording of one mission (see the [module docs](self)).
 pub struct Recorder {
-    path: PathBuf,
-    /// `None` once a write failed (then `error` holds why).
+    /// The file's destination (`None`: live only).
+    path: Option<PathBuf>,
+    /// `None` once a write failed (then `error` holds why), or without a file.
     writer: Option<FileWriter>,
     error: Option<RecordError>,
+    /// The live server and its channel for each topic.
+    live: Option<(LiveServer, HashMap<Topic, u32>)>,
     channels: HashMap<Topic, u16>,
     sequence: HashMap<Topic, u32>,
     /// Message bodies are encoded into this buffer, reused.
@@ -706,6 +762,7 @@ impl std::fmt::Debug for Recorder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recorder")
             .field("path", &self.path)
+            .field("live", &self.live.as_ref().map(|(l, _)| l))
             .field("failed", &self.error.is_some())
             .finish_non_exhaustive()
     }
@@ -727,10 +784,60 @@ impl Recorder {
                 path: path.to_path_buf(),
                 source,
             })?;
-        Ok(Recorder {
-            path: path.to_path_buf(),
-            writer: Some(writer),
+        let mut r = Recorder::empty();
+        r.path = Some(path.to_path_buf());
+        r.writer = Some(writer);
+        Ok(r)
+    }
+
+    /// A recorder for what a run was asked for: an MCAP file at `file`, a live server by
+    /// `live` (listening when this returns; with [`LiveOptions::wait_s`] > 0, after a client
+    /// subscribed or that long passed), both, or `None` for neither.
+    ///
+    /// # Errors
+    /// [`RecordError`] when the file's temporary cannot be created or the server cannot
+    /// listen.
+    pub fn open(
+        file: Option<&Path>,
+        live: Option<&LiveOptions>,
+    ) -> Result<Option<Recorder>, RecordError> {
+        let mut r = match (file, live) {
+            (None, None) => return Ok(None),
+            (Some(p), _) => Recorder::create(p)?,
+            (None, Some(_)) => Recorder::empty(),
+        };
+        if let Some(options) = live {
+            let server = LiveServer::bind(options)?;
+            let channels = Topic::ALL
+                .iter()
+                .map(|&t| {
+                    let schema = serde_json::to_string(&t.schema()).unwrap_or_default();
+                    (t, server.advertise(t.name(), t.schema_name(), &schema))
+                })
+                .collect();
+            if options.wait_s > 0.0 {
+                eprintln!(
+                    "--live: waiting up to {:.0} s for Foxglove on ws://{} …",
+                    options.wait_s,
+                    server.local_addr()
+                );
+                if !server.wait_for_subscriber(std::time::Duration::from_secs_f64(options.wait_s)) {
+                    eprintln!("--live: no client subscribed; running anyway");
+                }
+            } else {
+                eprintln!("--live: serving Foxglove on ws://{}", server.local_addr());
+            }
+            r.live = Some((server, channels));
+        }
+        Ok(Some(r))
+    }
+
+    fn empty() -> Recorder {
+        Recorder {
+            path: None,
+            writer: None,
             error: None,
+            live: None,
             channels: HashMap::new(),
             sequence: HashMap::new(),
             buffer: Vec::new(),
@@ -741,7 +848,7 @@ impl Recorder {
             last_aisles: None,
             last_plan: None,
             last_state: None,
-        })
+        }
     }
 
     /// Records a map at most once per `period_us` (at least 1 µs) instead of
@@ -760,10 +867,20 @@ impl Recorder {
             .is_none_or(|t| now_us.saturating_sub(t) >= self.map_period_us)
     }
 
-    /// The destination.
+    /// The file's destination (`None`: live only).
     #[must_use]
-    pub fn path(&self) -> &Path {
-        &self.path
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
+    /// The live server's address (`None`: no server).
+    #[must_use]
+    pub fn live_addr(&self) -> Option<std::net::SocketAddr> {
+        self.live.as_ref().map(|(l, _)| l.local_addr())
+    }
+
+    fn file_path(&self) -> PathBuf {
+        self.path.clone().unwrap_or_default()
     }
 
     /// Remembers the first failure and gives up the writer (its temporary file is removed).
@@ -778,12 +895,12 @@ impl Recorder {
     }
 
     fn put<T: Serialize>(&mut self, topic: Topic, log_us: i64, message: &T) {
-        if self.writer.is_none() {
+        if self.writer.is_none() && self.live.is_none() {
             return;
         }
         self.buffer.clear();
         if let Err(source) = serde_json::to_writer(&mut self.buffer, message) {
-            let path = self.path.clone();
+            let path = self.file_path();
             self.fail(RecordError::Json {
                 path,
                 topic: topic.name(),
@@ -791,9 +908,15 @@ impl Recorder {
             });
             return;
         }
-        let result = self.write_buffer(topic, log_ns(log_us));
+        let ns = log_ns(log_us);
+        if let Some((server, channels)) = &self.live
+            && let Some(&channel) = channels.get(&topic)
+        {
+            server.publish(channel, ns, &self.buffer, topic.latched());
+        }
+        let result = self.write_buffer(topic, ns);
         if let Err(source) = result {
-            let path = self.path.clone();
+            let path = self.file_path();
             self.fail(RecordError::Mcap { path, source });
         }
     }
@@ -932,6 +1055,9 @@ impl Recorder {
             rotation: Quaternion::yaw(pose.theta),
         };
         self.put(Topic::Tf, now_us, &message);
+        if let Some((server, _)) = &self.live {
+            server.time(log_ns(now_us));
+        }
     }
 
     /// `/people`: the people the leg detector reports (map frame); nothing when there are none
@@ -1093,16 +1219,20 @@ impl Recorder {
         self.path_message(Topic::Truth, now_us, poses);
     }
 
-    /// Completes the file and renames it over the destination.
+    /// Completes the file and renames it over the destination, and stops the live server
+    /// (after writing to its clients what was queued for them).
     ///
     /// # Errors
     /// The first [`RecordError`] of the recording, or of completing it; the destination is
     /// then untouched and the temporary file removed.
-    pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+    pub fn finish(mut self) -> Result<Recorded, RecordError> {
+        let live = self.live.take().map(|(server, _)| server.shutdown());
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        let path = self.path.clone();
+        let Some(path) = self.path.clone() else {
+            return Ok(Recorded { file: None, live });
+        };
         let Some(mut writer) = self.writer.take() else {
             return Err(RecordError::Io {
                 path,
@@ -1142,10 +1272,13 @@ impl Recorder {
             .values()
             .map(|c| (c.topic.clone(), counts.get(&c.id).copied().unwrap_or(0)))
             .collect();
-        Ok(RecordSummary {
-            path,
-            bytes,
-            messages,
+        Ok(Recorded {
+            file: Some(RecordSummary {
+                path,
+                bytes,
+                messages,
+            }),
+            live,
         })
     }
 }
@@ -1269,7 +1402,7 @@ mod tests {
         r.aisles(100_000, &[aisle]);
         r.people(0, &[]);
         r.people(0, &[[1.0, 1.0]]);
-        let summary = r.finish().unwrap();
+        let summary = r.finish().unwrap().file.unwrap();
         assert_eq!(summary.bytes, std::fs::metadata(&path).unwrap().len());
         let count = |t: &str| summary.messages.get(t).copied().unwrap_or(0);
         assert_eq!(count("/map"), 2);
@@ -1342,7 +1475,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("no/such/dir/run.mcap");
         let err = Recorder::create(&path).unwrap_err();
-        assert_eq!(err.path(), path);
+        assert_eq!(err.path(), Some(path.as_path()));
         assert!(err.to_string().contains("no/such/dir/run.mcap"), "{err}");
     }
 

@@ -74,7 +74,9 @@ fn record() -> Recorded {
 #[test]
 fn a_recorded_search_holds_what_the_loop_saw_and_did() {
     let Recorded { run, bytes } = record();
-    let summary = run.recording.as_ref().expect("a recording was asked for");
+    let recorded = run.recording.as_ref().expect("a recording was asked for");
+    assert!(recorded.live.is_none());
+    let summary = recorded.file.as_ref().expect("a file was asked for");
     assert_eq!(summary.bytes, bytes.len() as u64);
 
     // The channels, each with its Foxglove schema in JSON schema form and JSON messages.
@@ -269,6 +271,36 @@ fn recording_does_not_change_the_mission() {
     assert_eq!(rows(&plain), rows(&recorded));
 }
 
+/// `search --realtime` (for watching `--live`) keeps simulated time behind the wall clock and
+/// changes nothing else: the same 5 s search paced and unpaced drive the same way.
+#[test]
+fn pacing_to_the_wall_clock_changes_nothing_but_the_wall_time() {
+    let short = SearchOptions {
+        max_seconds: 5.0,
+        ..options()
+    };
+    let plain = run_search(&committed_settings(), &short).expect("the search runs");
+    let t0 = std::time::Instant::now();
+    let paced = run_search(
+        &committed_settings(),
+        &SearchOptions {
+            realtime: true,
+            ..short.clone()
+        },
+    )
+    .expect("the paced search runs");
+    let wall = t0.elapsed().as_secs_f64();
+    let simulated = paced.trace.len() as f64 * 0.1;
+    assert!(simulated >= 4.9, "{simulated} s simulated");
+    assert!(
+        wall >= simulated - 0.1,
+        "{wall} s of wall time for {simulated} s"
+    );
+    assert_eq!(plain.estimate, paced.estimate);
+    let rows = |run: &SearchRun| serde_json::to_value(&run.trace).unwrap();
+    assert_eq!(rows(&plain), rows(&paced));
+}
+
 /// `contextslam map --record`: the first 6 000 lines of the Intel log mapped and recorded. The
 /// file holds one `/scan` and one `/tf` per reading, a map every 10 s of log (at most) that
 /// matches the last one's shape, and the final trajectory with one pose per reading; the
@@ -297,6 +329,7 @@ fn a_recorded_map_holds_every_scan_pose_and_the_growing_map() {
         &settings,
         &options,
         Some(&file),
+        None,
     )
     .expect("maps and records");
     let (plain, plain_stats, none) = run_map_source(
@@ -304,6 +337,7 @@ fn a_recorded_map_holds_every_scan_pose_and_the_growing_map() {
         &dir.path().join("plain"),
         &settings,
         &options,
+        None,
         None,
     )
     .expect("maps");
@@ -313,7 +347,9 @@ fn a_recorded_map_holds_every_scan_pose_and_the_growing_map() {
         "recording changed the map"
     );
     assert_eq!(stats.readings, plain_stats.readings);
-    let summary = summary.expect("a recording was asked for");
+    let summary = summary
+        .and_then(|r| r.file)
+        .expect("a recording was asked for");
     let bytes = std::fs::read(&file).expect("the recording is at the destination");
     assert_eq!(summary.bytes, bytes.len() as u64);
 
@@ -369,4 +405,132 @@ fn a_recorded_map_holds_every_scan_pose_and_the_growing_map() {
     let scan: Value = serde_json::from_slice(&of("/scan")[0].data).unwrap();
     assert_eq!(scan["frame_id"], "base_link");
     assert!(scan["ranges"].as_array().unwrap().len() >= 180);
+}
+
+/// `contextslam search --record FILE --live ADDR --live-wait SECS`: a Foxglove WebSocket
+/// client on loopback subscribes to every advertised channel before the search starts; what
+/// it receives is what the file holds — the same channels with the same schemas, the same
+/// number of messages on each, the same bytes — and the server's clock runs with `/tf`.
+#[test]
+fn a_live_search_serves_a_subscribed_client_what_the_file_holds() {
+    use contextslam_mission::foxglove_live::tungstenite::{self, Message};
+    use contextslam_mission::foxglove_live::{
+        LiveOptions, ServerFrame, connect, decode_server_frame,
+    };
+    use std::net::TcpListener;
+    use std::time::Duration;
+
+    // A free port: taken and given back (another process could take it in between; the
+    // search then fails at once, naming the address).
+    let addr = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let client = std::thread::spawn(move || {
+        let mut ws = connect(&addr.to_string(), Duration::from_secs(60))
+            .expect("connects, and the server selects the protocol");
+        ws.get_ref()
+            .set_read_timeout(Some(Duration::from_secs(120)))
+            .unwrap();
+        let mut text = || -> Value {
+            match ws.read().expect("a message") {
+                Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),
+                other => panic!("expected JSON, got {other:?}"),
+            }
+        };
+        let info = text();
+        assert_eq!(info["op"], "serverInfo");
+        let advertise = text();
+        assert_eq!(advertise["op"], "advertise");
+        let channels: BTreeMap<u64, (String, String, String)> = advertise["channels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                (
+                    c["id"].as_u64().unwrap(),
+                    (
+                        c["topic"].as_str().unwrap().to_owned(),
+                        c["schemaName"].as_str().unwrap().to_owned(),
+                        c["schema"].as_str().unwrap().to_owned(),
+                    ),
+                )
+            })
+            .collect();
+        // Subscription id = channel id + 100, so a mix-up shows.
+        let subscriptions: Vec<Value> = channels
+            .keys()
+            .map(|&id| serde_json::json!({"id": id + 100, "channelId": id}))
+            .collect();
+        ws.send(Message::text(
+            serde_json::json!({"op": "subscribe", "subscriptions": subscriptions}).to_string(),
+        ))
+        .unwrap();
+        let mut messages: Vec<(String, u64, Vec<u8>)> = Vec::new();
+        let mut times: Vec<u64> = Vec::new();
+        loop {
+            match ws.read() {
+                Ok(Message::Binary(b)) => match decode_server_frame(&b) {
+                    Some(ServerFrame::Message {
+                        subscription,
+                        log_ns,
+                        payload,
+                    }) => {
+                        let topic = &channels[&(u64::from(subscription) - 100)].0;
+                        messages.push((topic.clone(), log_ns, payload.to_vec()));
+                    }
+                    Some(ServerFrame::Time(ns)) => times.push(ns),
+                    None => panic!("an unknown binary frame {:?}", &b[..b.len().min(16)]),
+                },
+                Ok(Message::Text(t)) => panic!("unexpected status: {t}"),
+                Ok(Message::Close(_)) | Err(tungstenite::Error::ConnectionClosed) => break,
+                Ok(_) => {}
+                Err(e) => panic!("the connection failed: {e}"),
+            }
+        }
+        (channels, messages, times)
+    });
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let options = SearchOptions {
+        record: Some(path.clone()),
+        live: Some(LiveOptions::parse(&addr.to_string(), 60.0).unwrap()),
+        ..options()
+    };
+    let run = run_search(&committed_settings(), &options).expect("the search runs");
+    let (channels, live, times) = client.join().expect("the client");
+    let recorded = run.recording.expect("recorded");
+    let summary = recorded.live.expect("served");
+    assert_eq!(summary.clients, 1);
+    assert_eq!(summary.dropped, 0, "{summary:?}");
+
+    let bytes = std::fs::read(&path).unwrap();
+    let file: Vec<mcap::Message<'static>> = MessageStream::new(&bytes)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    // Every topic the file has is advertised, with the file's schema.
+    let advertised: BTreeMap<&str, (&str, &str)> = channels
+        .values()
+        .map(|(t, n, s)| (t.as_str(), (n.as_str(), s.as_str())))
+        .collect();
+    for m in &file {
+        let schema = m.channel.schema.as_ref().unwrap();
+        let (name, text) = advertised[m.channel.topic.as_str()];
+        assert_eq!(name, schema.name, "{}", m.channel.topic);
+        assert_eq!(text.as_bytes(), &schema.data[..], "{}", m.channel.topic);
+    }
+    // The same messages, in the same order, with the same times and bytes.
+    assert_eq!(live.len(), file.len(), "{summary:?}");
+    assert_eq!(summary.sent, file.len() as u64);
+    for (k, ((topic, ns, payload), m)) in live.iter().zip(&file).enumerate() {
+        assert_eq!(topic, &m.channel.topic, "message {k}");
+        assert_eq!(*ns, m.log_time, "message {k} ({topic})");
+        assert_eq!(&payload[..], &m.data[..], "message {k} ({topic})");
+    }
+    // One clock tick per transform, increasing.
+    let tf = file.iter().filter(|m| m.channel.topic == "/tf").count();
+    assert_eq!(times.len(), tf);
+    assert!(times.windows(2).all(|w| w[0] < w[1]));
 }

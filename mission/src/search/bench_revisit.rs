@@ -66,6 +66,8 @@ pub struct BenchRevisitOptions {
     pub progress: bool,
     /// Relocalization trials in the store of identical aisles (0: none).
     pub relocalization_trials: usize,
+    /// Record every search for Foxglove, as `VISIT/recording.mcap` beside its outputs.
+    pub record: bool,
 }
 
 /// The path of the store of identical aisles, from the current directory or where this crate
@@ -455,6 +457,23 @@ fn run_store_searches(
         world_seed: seed,
         ..SearchOptions::default()
     };
+    // With `record`, each visit's recording beside its outputs (the directory made first:
+    // the recording's temporary file is created there before the search).
+    let recording = |visit: &str| -> Result<Option<PathBuf>, SearchError> {
+        if !options.record {
+            return Ok(None);
+        }
+        let d = dir.join(visit);
+        std::fs::create_dir_all(&d).map_err(|source| SearchError::OutDir {
+            path: d.clone(),
+            source,
+        })?;
+        Ok(Some(d.join("recording.mcap")))
+    };
+    let base = SearchOptions {
+        record: recording("first")?,
+        ..base
+    };
     let first = run_search_with(settings, &base, catalogue)?;
     write_search_outputs(&first, &dir.join("first"))?;
     result.first = Some(VisitSummary::of(&first.report));
@@ -462,6 +481,7 @@ fn run_store_searches(
     let second = SearchOptions {
         map: Some(map.clone()),
         world_seed: seed + 1,
+        record: recording("unchanged")?,
         ..base.clone()
     };
     let unchanged = run_search_with(settings, &second, catalogue)?;
@@ -472,6 +492,7 @@ fn run_store_searches(
     result.unchanged_lost = lost;
     let changed = SearchOptions {
         change: Some(seed),
+        record: recording("changed-blind")?,
         ..base.clone()
     };
     let changed_store = changed_world(store.clone(), &changed)?;
@@ -484,6 +505,7 @@ fn run_store_searches(
     let from_map = SearchOptions {
         map: Some(map),
         world_seed: seed + 1,
+        record: recording("changed-map")?,
         ..changed
     };
     let revisit = run_search_with(settings, &from_map, catalogue)?;

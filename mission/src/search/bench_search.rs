@@ -224,6 +224,9 @@ pub struct BenchSearchOptions {
     pub progress: bool,
     /// The trials' text camera.
     pub perception: crate::search::search_command::Perception,
+    /// Record every trial for Foxglove: `DIR/recordings/GROUP-K.mcap` (K its index in the
+    /// run).
+    pub record: bool,
 }
 
 /// The lists of a paper table's trials, in its order (`None` columns are not on the list).
@@ -333,13 +336,24 @@ pub fn run_bench_search(
             .as_path(),
     )?;
     let trials = trials(options);
+    let recordings = options.out.join("recordings");
+    if options.record {
+        std::fs::create_dir_all(&recordings).map_err(|source| SearchError::OutDir {
+            path: recordings.clone(),
+            source,
+        })?;
+    }
+    let indexed: Vec<(usize, Trial)> = trials.iter().cloned().enumerate().collect();
     let bar = progress_bar(
         options.progress,
         trials.len(),
         "{spinner} bench search [{bar:40}] {pos}/{len} trials {elapsed_precise} (eta {eta})",
     );
-    let results = run_parallel(&trials, options.threads, &bar, |trial| {
-        run_trial(settings, trial, catalogue, options.perception)
+    let results = run_parallel(&indexed, options.threads, &bar, |(k, trial)| {
+        let record = options
+            .record
+            .then(|| recordings.join(format!("{}-{k:03}.mcap", trial.group)));
+        run_trial(settings, trial, catalogue, options.perception, record)
     });
     bar.finish_and_clear();
     let mut groups = Vec::new();
@@ -446,6 +460,7 @@ fn run_trial(
     trial: &Trial,
     catalogue: &'static Catalogue,
     perception: crate::search::search_command::Perception,
+    record: Option<PathBuf>,
 ) -> TrialResult {
     let products = if trial.products.is_empty() {
         match crate::search::search_command::search_world(&trial.world, Some(trial.people)) {
@@ -468,6 +483,7 @@ fn run_trial(
         seed: trial.seed,
         world_seed: trial.seed,
         perception,
+        record,
         ..SearchOptions::default()
     };
     let mut trial = trial.clone();
@@ -663,6 +679,7 @@ mod tests {
             catalogue: None,
             progress: false,
             perception: Default::default(),
+            record: false,
         };
         let t = trials(&options);
         assert_eq!(t.len(), 10 + 10 + 5 + 5 + 100);

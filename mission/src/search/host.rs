@@ -62,6 +62,10 @@ mod sim_host {
         pub lidar_dies_at_us: Option<i64>,
         /// Print what the user is told.
         pub print_events: bool,
+        /// `--realtime`: the wall-clock instant and simulated time (µs) the pacing counts
+        /// from; simulated time is then never ahead of the wall clock (for watching `--live`).
+        /// The mission's results do not change: the loop waits for each filter answer anyway.
+        pub pace_from: Option<(std::time::Instant, i64)>,
         /// `--perception images`: the text camera of rendered frames and OCR, in place of the
         /// simulator's geometric one.
         #[cfg(feature = "ocr")]
@@ -84,6 +88,7 @@ mod sim_host {
                 truth: Vec::new(),
                 lidar_dies_at_us: None,
                 print_events: false,
+                pace_from: None,
                 #[cfg(feature = "ocr")]
                 image_text: None,
                 #[cfg(feature = "apriltag")]
@@ -188,6 +193,14 @@ mod sim_host {
                     self.next_truth = now + 100_000;
                     let p = self.sim.truth();
                     self.truth.push((now, p.x, p.y, p.theta));
+                }
+            }
+            if let Some((wall0, sim0)) = self.pace_from {
+                let ahead = std::time::Duration::from_micros(
+                    u64::try_from(self.sim.time().micros().saturating_sub(sim0)).unwrap_or(0),
+                );
+                if let Some(wait) = ahead.checked_sub(wall0.elapsed()) {
+                    std::thread::sleep(wait);
                 }
             }
         }

@@ -4,7 +4,8 @@
 
 use crate::atomic_file::{OutputError, write_atomic};
 use crate::context_map_file::{MapFileError, SavedMap};
-use crate::mcap_recording::{RecordError, RecordSummary, Recorder};
+use crate::foxglove_live::LiveOptions;
+use crate::mcap_recording::{RecordError, Recorded, Recorder};
 use crate::pose2d::Pose2d;
 use crate::search::catalogue::{
     Catalogue, CatalogueError, Query, QueryError, default_catalogue_path,
@@ -67,6 +68,10 @@ pub struct SearchOptions {
     /// Record the mission to this MCAP file for Foxglove Studio (`--record FILE`; see
     /// [`crate::mcap_recording`]).
     pub record: Option<PathBuf>,
+    /// Serve the same live to Foxglove (`--live [ADDR]`; see [`crate::foxglove_live`]).
+    pub live: Option<LiveOptions>,
+    /// Pace the simulation to the wall clock (`--realtime`), for watching it live.
+    pub realtime: bool,
     /// Where the robot's strings come from (`--perception`).
     pub perception: Perception,
 }
@@ -103,6 +108,8 @@ impl Default for SearchOptions {
             apply_changes: false,
             start: None,
             record: None,
+            live: None,
+            realtime: false,
             perception: Perception::Geometric,
         }
     }
@@ -187,8 +194,9 @@ pub enum SearchError {
         /// Why.
         reason: String,
     },
-    /// The recording (`--record`) could not be written.
-    #[error("--record: {0}")]
+    /// The recording (`--record`) could not be written, or the live server (`--live`) could
+    /// not start.
+    #[error(transparent)]
     Record(#[from] RecordError),
     /// The output directory cannot be created.
     #[error("cannot create the output directory `{}`: {source}", path.display())]
@@ -417,8 +425,8 @@ pub struct SearchRun {
     pub visit: crate::search::revisit::VisitMemory,
     /// Laser scans the mission loop took from the lidar.
     pub scans: u64,
-    /// The MCAP recording, with `record`.
-    pub recording: Option<RecordSummary>,
+    /// The MCAP recording (with `record`) and the live server's summary (with `live`).
+    pub recording: Option<Recorded>,
 }
 
 /// The world of a search.
@@ -515,11 +523,7 @@ pub fn run_search_with(
         )));
     }
     // Opened first, so a destination that cannot be written fails before the mission runs.
-    let mut recorder = options
-        .record
-        .as_deref()
-        .map(Recorder::create)
-        .transpose()?;
+    let mut recorder = Recorder::open(options.record.as_deref(), options.live.as_ref())?;
     let world = changed_world(search_world(&options.world, options.people)?, options)?;
     let tags: Vec<(u32, String)> = world
         .tags
@@ -578,6 +582,9 @@ pub fn run_search_with(
         }
     }
     host.print_events = options.progress;
+    if options.realtime {
+        host.pace_from = Some((std::time::Instant::now(), host.sim.time().micros()));
+    }
     host.lidar_dies_at_us = options.lidar_dies_at_s.map(|s| (s * 1e6) as i64);
     let mut config = MissionConfig::standard(settings.slam, options.seed, options.legs, home);
     if let Some(path) = &options.map {
