@@ -321,6 +321,11 @@ impl LiveServer {
     }
 
     /// Unreachable: there is no server.
+    pub fn advertise_all(&self, _channels: &[(&str, &str, &str)]) -> Vec<u32> {
+        match *self {}
+    }
+
+    /// Unreachable: there is no server.
     pub fn publish(&self, _channel: u32, _log_ns: u64, _payload: &[u8], _latch: bool) {
         match *self {}
     }
@@ -492,29 +497,41 @@ mod server {
         /// Adds a channel (JSON messages, a JSON schema) and advertises it to every client.
         /// Returns its id.
         pub fn advertise(&self, topic: &str, schema_name: &str, schema: &str) -> u32 {
+            self.advertise_all(&[(topic, schema_name, schema)])
+                .first()
+                .copied()
+                .unwrap_or(0)
+        }
+
+        /// Adds channels `(topic, schema name, JSON schema)` and advertises them to every
+        /// client in one `advertise`, so a client sees them all at once (and subscribes to
+        /// them in one go). Returns their ids, in order.
+        pub fn advertise_all(&self, channels: &[(&str, &str, &str)]) -> Vec<u32> {
             let mut state = self.shared.lock();
-            let id = u32::try_from(state.channels.len())
-                .unwrap_or(u32::MAX - 1)
-                .saturating_add(1);
-            let channel = ChannelInfo {
-                id,
-                topic: topic.to_owned(),
-                encoding: "json".into(),
-                schema_name: schema_name.to_owned(),
-                schema: schema.to_owned(),
-                schema_encoding: "jsonschema".into(),
-            };
-            let text = serde_json::to_string(&ServerOp::Advertise {
-                channels: std::slice::from_ref(&channel),
-            })
-            .unwrap_or_default();
-            state.channels.push(channel);
+            let first = state.channels.len();
+            for (topic, schema_name, schema) in channels {
+                let id = u32::try_from(state.channels.len())
+                    .unwrap_or(u32::MAX - 1)
+                    .saturating_add(1);
+                state.channels.push(ChannelInfo {
+                    id,
+                    topic: (*topic).to_owned(),
+                    encoding: "json".into(),
+                    schema_name: (*schema_name).to_owned(),
+                    schema: (*schema).to_owned(),
+                    schema_encoding: "jsonschema".into(),
+                });
+            }
+            let added = state.channels.get(first..).unwrap_or_default();
+            let text =
+                serde_json::to_string(&ServerOp::Advertise { channels: added }).unwrap_or_default();
+            let ids = added.iter().map(|c| c.id).collect();
             for c in &state.clients {
                 // A full queue loses this advertisement for that client only; it was too slow
                 // to keep up anyway.
                 let _ = c.tx.try_send(Outgoing::Text(text.clone()));
             }
-            id
+            ids
         }
 
         /// Publishes one message on `channel` to every client subscribed to it; `latch` keeps

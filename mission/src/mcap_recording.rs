@@ -808,13 +808,19 @@ impl Recorder {
         };
         if let Some(options) = live {
             let server = LiveServer::bind(options)?;
-            let channels = Topic::ALL
+            let schemas: Vec<String> = Topic::ALL
                 .iter()
-                .map(|&t| {
-                    let schema = serde_json::to_string(&t.schema()).unwrap_or_default();
-                    (t, server.advertise(t.name(), t.schema_name(), &schema))
-                })
+                .map(|t| serde_json::to_string(&t.schema()).unwrap_or_default())
                 .collect();
+            let specs: Vec<(&str, &str, &str)> = Topic::ALL
+                .iter()
+                .zip(&schemas)
+                .map(|(t, s)| (t.name(), t.schema_name(), s.as_str()))
+                .collect();
+            // One advertisement of every channel: a client that connects now subscribes to
+            // them all at once.
+            let ids = server.advertise_all(&specs);
+            let channels = Topic::ALL.iter().copied().zip(ids).collect();
             if options.wait_s > 0.0 {
                 eprintln!(
                     "--live: waiting up to {:.0} s for Foxglove on ws://{} …",

@@ -440,8 +440,17 @@ fn a_live_search_serves_a_subscribed_client_what_the_file_holds() {
         };
         let info = text();
         assert_eq!(info["op"], "serverInfo");
-        let advertise = text();
-        assert_eq!(advertise["op"], "advertise");
+        // The first advertisement may come before the recorder's (a client that connects
+        // between the server's start and its channels sees none yet): the first with channels
+        // lists them all.
+        let advertise = loop {
+            let op = text();
+            assert_eq!(op["op"], "advertise", "{op}");
+            if op["channels"].as_array().is_some_and(|c| !c.is_empty()) {
+                break op;
+            }
+        };
+        assert_eq!(advertise["channels"].as_array().unwrap().len(), 10);
         let channels: BTreeMap<u64, (String, String, String)> = advertise["channels"]
             .as_array()
             .unwrap()
