@@ -96,42 +96,57 @@ pub const SECOND_PASS_SCALE: f32 = 0.5;
 /// Block numbers of second-pass words start here, so its lines never join a first-pass line.
 pub const SECOND_PASS_BLOCK: u32 = 1 << 20;
 
-/// The box `[x0, y0, x1, y1]` (px) and the text (lower case, single spaces) of each line of
-/// `words`, by line key.
-fn line_boxes(words: &[OcrWord]) -> Vec<(LineKey, [u32; 4], String)> {
-    let mut lines: Vec<(LineKey, [u32; 4], Vec<&OcrWord>)> = Vec::new();
+/// One line of OCR words: Tesseract's key, its words left to right and their box.
+struct WordLine<'a> {
+    key: LineKey,
+    words: Vec<&'a OcrWord>,
+    /// `[x0, y0, x1, y1]` (px), `i64` so the box grown or cut by callers cannot overflow.
+    bbox: [i64; 4],
+}
+
+impl WordLine<'_> {
+    /// The words joined by single spaces.
+    fn text(&self) -> String {
+        self.words
+            .iter()
+            .map(|w| w.text.as_str())
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+}
+
+/// The lines of `words` (words sharing a [`LineKey`]), in order of first appearance: the one
+/// grouping that both the second-pass merge and [`read_lines`] read.
+fn group_lines(words: &[OcrWord]) -> Vec<WordLine<'_>> {
+    let mut lines: Vec<WordLine<'_>> = Vec::new();
     for w in words {
         let b = [
-            w.left,
-            w.top,
-            w.left.saturating_add(w.width),
-            w.top.saturating_add(w.height),
+            i64::from(w.left),
+            i64::from(w.top),
+            i64::from(w.left) + i64::from(w.width),
+            i64::from(w.top) + i64::from(w.height),
         ];
-        match lines.iter_mut().find(|(key, ..)| *key == w.line) {
-            Some((_, bx, ws)) => {
-                *bx = [
-                    bx[0].min(b[0]),
-                    bx[1].min(b[1]),
-                    bx[2].max(b[2]),
-                    bx[3].max(b[3]),
+        match lines.iter_mut().find(|l| l.key == w.line) {
+            Some(l) => {
+                l.bbox = [
+                    l.bbox[0].min(b[0]),
+                    l.bbox[1].min(b[1]),
+                    l.bbox[2].max(b[2]),
+                    l.bbox[3].max(b[3]),
                 ];
-                ws.push(w);
+                l.words.push(w);
             }
-            None => lines.push((w.line, b, vec![w])),
+            None => lines.push(WordLine {
+                key: w.line,
+                words: vec![w],
+                bbox: b,
+            }),
         }
     }
+    for l in &mut lines {
+        l.words.sort_by_key(|w| w.left);
+    }
     lines
-        .into_iter()
-        .map(|(key, b, mut ws)| {
-            ws.sort_by_key(|w| w.left);
-            let text = ws
-                .iter()
-                .map(|w| w.text.to_lowercase())
-                .collect::<Vec<_>>()
-                .join(" ");
-            (key, b, text)
-        })
-        .collect()
 }
 
 /// The words of `second` (a pass over the same image, its boxes already in the first pass's
@@ -140,13 +155,20 @@ fn line_boxes(words: &[OcrWord]) -> Vec<(LineKey, [u32; 4], String)> {
 /// past [`SECOND_PASS_BLOCK`], so its lines stay its own.
 #[must_use]
 pub fn merge_second_pass(first: &[OcrWord], second: Vec<OcrWord>) -> Vec<OcrWord> {
-    let seen = line_boxes(first);
+    let seen: Vec<([i64; 4], String)> = group_lines(first)
+        .iter()
+        .map(|l| (l.bbox, l.text().to_lowercase()))
+        .collect();
     let overlaps =
-        |a: &[u32; 4], b: &[u32; 4]| a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
-    let repeated: Vec<LineKey> = line_boxes(&second)
-        .into_iter()
-        .filter(|(_, b, text)| seen.iter().any(|(_, fb, ft)| ft == text && overlaps(b, fb)))
-        .map(|(key, ..)| key)
+        |a: &[i64; 4], b: &[i64; 4]| a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
+    let repeated: Vec<LineKey> = group_lines(&second)
+        .iter()
+        .filter(|l| {
+            let text = l.text().to_lowercase();
+            seen.iter()
+                .any(|(fb, ft)| *ft == text && overlaps(&l.bbox, fb))
+        })
+        .map(|l| l.key)
         .collect();
     second
         .into_iter()
@@ -443,37 +465,16 @@ pub fn read_lines(
     cfg: &IdentificationConfig,
 ) -> Result<Vec<ReadLine>, OcrError> {
     check_frame(depth, k)?;
-    let mut lines: Vec<(LineKey, Vec<&OcrWord>)> = Vec::new();
-    for w in words {
-        match lines.iter_mut().find(|(key, _)| *key == w.line) {
-            Some((_, ws)) => ws.push(w),
-            None => lines.push((w.line, vec![w])),
-        }
-    }
+    let lines = group_lines(words);
     let mut out = Vec::with_capacity(lines.len());
-    for (_, mut ws) in lines {
-        ws.sort_by_key(|w| w.left);
-        let text = ws
-            .iter()
-            .map(|w| w.text.as_str())
-            .collect::<Vec<_>>()
-            .join(" ");
-        let confidence = ws
+    for line in lines {
+        let text = line.text();
+        let confidence = line
+            .words
             .iter()
             .map(|w| w.confidence)
             .fold(f32::INFINITY, f32::min);
-        let x0 = ws.iter().map(|w| i64::from(w.left)).min().unwrap_or(0);
-        let y0 = ws.iter().map(|w| i64::from(w.top)).min().unwrap_or(0);
-        let x1 = ws
-            .iter()
-            .map(|w| i64::from(w.left) + i64::from(w.width))
-            .max()
-            .unwrap_or(0);
-        let y1 = ws
-            .iter()
-            .map(|w| i64::from(w.top) + i64::from(w.height))
-            .max()
-            .unwrap_or(0);
+        let [x0, y0, x1, y1] = line.bbox;
         let grow = ((y1 - y0) / 2).max(1);
         let z = (0..=i64::from(cfg.depth_search_steps)).find_map(|s| {
             let g = grow * s;
@@ -653,7 +654,7 @@ mod tests {
         }
     }
 
-    fn word(text: &str, left: u32, line: u32) -> OcrWord {
+    fn word(text: &str, left: u32, line: LineKey) -> OcrWord {
         OcrWord {
             text: text.to_string(),
             left,
@@ -661,39 +662,28 @@ mod tests {
             width: 6,
             height: 4,
             confidence: 90.0,
-            line: (1, 1, line),
+            line,
         }
     }
 
     #[test]
     fn a_line_both_passes_read_is_kept_once_and_new_lines_are_added_as_their_own() {
         // First pass: "home care" on line 1 at x 10–30, "tea" on line 2 at x 40–46.
-        let first = vec![word("home", 10, 1), word("care", 24, 1), word("tea", 40, 2)];
+        let first = vec![
+            word("home", 10, (1, 1, 1)),
+            word("care", 24, (1, 1, 1)),
+            word("tea", 40, (1, 1, 2)),
+        ];
         let second = vec![
             // The same line, read again over the same place (case differs): dropped.
-            OcrWord {
-                line: (1, 1, 7),
-                ..word("Home", 11, 7)
-            },
-            OcrWord {
-                line: (1, 1, 7),
-                ..word("Care", 25, 7)
-            },
+            word("Home", 11, (1, 1, 7)),
+            word("Care", 25, (1, 1, 7)),
             // The same place, read differently (the first pass misread it): kept.
-            OcrWord {
-                line: (1, 1, 8),
-                ..word("tee", 40, 8)
-            },
+            word("tee", 40, (1, 1, 8)),
             // The same text elsewhere in the frame (a second sign): kept.
-            OcrWord {
-                line: (1, 1, 9),
-                ..word("tea", 50, 9)
-            },
+            word("tea", 50, (1, 1, 9)),
             // A line the first pass missed: kept.
-            OcrWord {
-                line: (2, 1, 1),
-                ..word("pasta", 5, 1)
-            },
+            word("pasta", 5, (2, 1, 1)),
         ];
         let added = merge_second_pass(&first, second);
         let texts: Vec<&str> = added.iter().map(|w| w.text.as_str()).collect();
@@ -746,7 +736,11 @@ mod tests {
     fn a_dictionary_line_is_lifted_to_its_point_and_noise_is_dropped() {
         let k = camera();
         let depth = vec![2.0; 64 * 48];
-        let words = [word("home", 26, 1), word("CARE", 33, 1), word("xkq!", 2, 2)];
+        let words = [
+            word("home", 26, (1, 1, 1)),
+            word("CARE", 33, (1, 1, 1)),
+            word("xkq!", 2, (1, 1, 2)),
+        ];
         let r = identify(
             &words,
             &depth,
@@ -790,7 +784,7 @@ mod tests {
                 }
             }
         }
-        let words = [word("tea", 28, 1)];
+        let words = [word("tea", 28, (1, 1, 1))];
         let cfg = IdentificationConfig::default();
         let r = identify(&words, &depth, &k, &LEVEL, &["tea"], &cfg).expect("sizes match");
         assert_eq!(r.observations.len(), 1);
@@ -807,7 +801,7 @@ mod tests {
         let k = camera();
         let cfg = IdentificationConfig::default();
         let mut depth = vec![3.0; 64 * 48];
-        let at_edge = [word("tea", 0, 1)];
+        let at_edge = [word("tea", 0, (1, 1, 1))];
         let r = identify(&at_edge, &depth, &k, &LEVEL, &["tea"], &cfg).expect("sizes match");
         assert_eq!((r.observations.len(), r.cut), (0, 1));
         // A shelf's end 1 m nearer, just right of the word's box (x 28..34).
@@ -816,7 +810,7 @@ mod tests {
                 depth[y * 64 + x] = 2.0;
             }
         }
-        let beside = [word("tea", 28, 1)];
+        let beside = [word("tea", 28, (1, 1, 1))];
         let r = identify(&beside, &depth, &k, &LEVEL, &["tea"], &cfg).expect("sizes match");
         assert_eq!((r.observations.len(), r.cut), (0, 1));
         // Farther things beside it (the wall behind a sign) do not cut it.

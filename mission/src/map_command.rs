@@ -109,64 +109,15 @@ pub fn run_map_source(
     Ok((out, stats, summary))
 }
 
-/// Replays the CARMEN log `log` and writes every output into `out_dir`. Returns the
-/// statistics written.
+/// [`run_map_source`] without a recording or a live server: replays `source` and writes
+/// every output into `out_dir`. Returns the statistics written.
 pub fn run_map(
-    log: &Path,
+    source: MapSource<'_>,
     out_dir: &Path,
     settings: &Settings,
     options: &ReplayOptions,
 ) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    run_map_source(
-        MapSource::Carmen(log),
-        out_dir,
-        settings,
-        options,
-        None,
-        None,
-    )
-    .map(|(o, s, _)| (o, s))
-}
-
-/// Replays the ROS 2 MCAP recording `recording` (scans and odometry on `topics`) and writes
-/// the same outputs as [`run_map`].
-pub fn run_map_mcap(
-    recording: &Path,
-    topics: &McapTopics,
-    out_dir: &Path,
-    settings: &Settings,
-    options: &ReplayOptions,
-) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    run_map_source(
-        MapSource::Mcap(recording, topics),
-        out_dir,
-        settings,
-        options,
-        None,
-        None,
-    )
-    .map(|(o, s, _)| (o, s))
-}
-
-/// Replays the ROS 1 bag `bag` (scans and odometry on `topics`) and writes the same outputs
-/// as [`run_map`].
-#[cfg(feature = "rosbag")]
-pub fn run_map_bag(
-    bag: &Path,
-    topics: &BagTopics,
-    out_dir: &Path,
-    settings: &Settings,
-    options: &ReplayOptions,
-) -> Result<(ReplayOutput, MapRunStats), MapCommandError> {
-    run_map_source(
-        MapSource::Bag(bag, topics),
-        out_dir,
-        settings,
-        options,
-        None,
-        None,
-    )
-    .map(|(o, s, _)| (o, s))
+    run_map_source(source, out_dir, settings, options, None, None).map(|(o, s, _)| (o, s))
 }
 
 /// Writes the outputs of a finished replay.

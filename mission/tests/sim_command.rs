@@ -4,7 +4,7 @@
 
 use contextslam_mission::carmen::{CarmenReader, Record};
 use contextslam_mission::log_replay::ReplayOptions;
-use contextslam_mission::map_command::run_map;
+use contextslam_mission::map_command::{MapSource, run_map};
 use contextslam_mission::settings::Settings;
 use contextslam_mission::sim_run::{SimOptions, SimRunError, run_sim_to_dir};
 use contextslam_mission::tum::read_tum;
@@ -123,7 +123,7 @@ fn short_sim_run_writes_everything_and_its_log_round_trips() {
     // `contextslam map --log DIR/run.clf` on it.
     let map_dir = dir.path().join("map");
     let (replay, stats) = run_map(
-        &clf,
+        MapSource::Carmen(&clf),
         &map_dir,
         &settings,
         &ReplayOptions {

@@ -2,7 +2,7 @@
 //! panic, and never a half-written output.
 
 use contextslam_mission::log_replay::{ReplayError, ReplayOptions, replay_carmen};
-use contextslam_mission::map_command::run_map;
+use contextslam_mission::map_command::{MapSource, run_map};
 use contextslam_tests::{committed_settings, shared_data};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -152,7 +152,7 @@ fn missing_log_is_a_clear_error_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let err = run_map(
-        Path::new("/nonexistent/x.clf"),
+        MapSource::Carmen(Path::new("/nonexistent/x.clf")),
         &out,
         &committed_settings(),
         &ReplayOptions::default(),

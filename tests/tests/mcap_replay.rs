@@ -6,7 +6,7 @@
 
 use contextslam_mission::carmen::{CarmenReader, LaserRecord, Record};
 use contextslam_mission::log_replay::{RecordSource, ReplayError, ReplayOptions};
-use contextslam_mission::map_command::{MapCommandError, run_map, run_map_mcap};
+use contextslam_mission::map_command::{MapCommandError, MapSource, run_map};
 use contextslam_mission::mcap_replay::{McapError, McapRecords, McapTopics, replay_mcap};
 use contextslam_mission::pose2d::Pose2d;
 use contextslam_mission::timestamp::Timestamp;
@@ -90,13 +90,17 @@ fn aces_as_mcap_maps_like_the_carmen_log() {
     };
 
     let t0 = Instant::now();
-    let (carmen, carmen_stats) =
-        run_map(&clf, &dir.path().join("carmen"), &settings, &options).expect("CARMEN map");
+    let (carmen, carmen_stats) = run_map(
+        MapSource::Carmen(&clf),
+        &dir.path().join("carmen"),
+        &settings,
+        &options,
+    )
+    .expect("CARMEN map");
     let carmen_s = t0.elapsed().as_secs_f64();
     let t0 = Instant::now();
-    let (from_mcap, mcap_stats) = run_map_mcap(
-        &recording,
-        &McapTopics::default(),
+    let (from_mcap, mcap_stats) = run_map(
+        MapSource::Mcap(&recording, &McapTopics::default()),
         &dir.path().join("mcap"),
         &settings,
         &options,
@@ -438,9 +442,8 @@ fn a_scan_with_a_bad_length_is_refused_naming_topic_and_field() {
         "{err}"
     );
     // Through the map command, the error keeps its type.
-    let err = run_map_mcap(
-        &path,
-        &McapTopics::default(),
+    let err = run_map(
+        MapSource::Mcap(&path, &McapTopics::default()),
         &dir.path().join("out"),
         &committed_settings(),
         &ReplayOptions::default(),

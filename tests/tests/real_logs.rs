@@ -4,7 +4,7 @@
 
 use contextslam_mission::eval::evaluate;
 use contextslam_mission::log_replay::{ReplayOptions, replay_carmen};
-use contextslam_mission::map_command::run_map;
+use contextslam_mission::map_command::{MapSource, run_map};
 use contextslam_mission::relations::read_relations;
 use contextslam_tests::{committed_settings, shared_data};
 
@@ -76,7 +76,7 @@ fn two_runs_with_the_same_seed_write_identical_trajectories() {
             seed,
             ..ReplayOptions::default()
         };
-        let (replay, _) = run_map(&log, &out, &settings, &options).expect("map");
+        let (replay, _) = run_map(MapSource::Carmen(&log), &out, &settings, &options).expect("map");
         assert!(
             replay.filter_stats.updates > 100,
             "enough updates to matter"

@@ -7,7 +7,7 @@
 
 use contextslam_mission::carmen::{CarmenReader, LaserRecord, Record};
 use contextslam_mission::log_replay::{RecordSource, ReplayError, ReplayOptions};
-use contextslam_mission::map_command::{MapCommandError, run_map, run_map_bag};
+use contextslam_mission::map_command::{MapCommandError, MapSource, run_map};
 use contextslam_mission::pose2d::Pose2d;
 use contextslam_mission::rosbag_replay::{
     BagError, BagRecords, BagTopics, LASER_SCAN, LASER_SCAN_MD5, ODOMETRY, ODOMETRY_MD5,
@@ -87,13 +87,17 @@ fn aces_as_a_bag_maps_like_the_carmen_log() {
     };
 
     let t0 = Instant::now();
-    let (carmen, carmen_stats) =
-        run_map(&clf, &dir.path().join("carmen"), &settings, &options).expect("CARMEN map");
+    let (carmen, carmen_stats) = run_map(
+        MapSource::Carmen(&clf),
+        &dir.path().join("carmen"),
+        &settings,
+        &options,
+    )
+    .expect("CARMEN map");
     let carmen_s = t0.elapsed().as_secs_f64();
     let t0 = Instant::now();
-    let (from_bag, bag_stats) = run_map_bag(
-        &bag,
-        &BagTopics::default(),
+    let (from_bag, bag_stats) = run_map(
+        MapSource::Bag(&bag, &BagTopics::default()),
         &dir.path().join("bag"),
         &settings,
         &options,
@@ -469,9 +473,8 @@ fn a_scan_with_a_bad_length_is_refused_naming_topic_and_field() {
         "{err}"
     );
     // Through the map command, the error keeps its type.
-    let err = run_map_bag(
-        &path,
-        &BagTopics::default(),
+    let err = run_map(
+        MapSource::Bag(&path, &BagTopics::default()),
         &dir.path().join("out"),
         &committed_settings(),
         &ReplayOptions::default(),
