@@ -5,14 +5,16 @@
 //!
 //! ```sh
 //! OMP_THREAD_LIMIT=1 cargo run --release --locked -p contextslam-mission --features ocr \
-//!     --example ocr_sign_images -- out/ocr
+//!     --example ocr_sign_images -- out/ocr [DISTANCES]
 //! ```
+//!
+//! `DISTANCES` (metres, comma-separated, default `1,2,3,6`) measures fewer distances.
 //!
 //! Writes `DIR/ocr.json` (every image's outcome) and `DIR/images/*.png` (the even-light frames
 //! of each world's first sign), and prints the tables.
 
 use contextslam_mission::atomic_file::write_atomic;
-use contextslam_mission::context_identification::TesseractReader;
+use contextslam_mission::context_identification::{IdentificationConfig, TesseractReader};
 use contextslam_mission::sign_image_trials::{SignImageResult, sign_trials, standard_looks};
 use contextslam_sim::builtin_worlds;
 use contextslam_sim::camera_image::{DEFAULT_FONT_PATH, load_font};
@@ -25,6 +27,19 @@ const ANGLES_DEG: [f32; 5] = [-40.0, -20.0, 0.0, 20.0, 40.0];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "out/ocr".into()));
+    let distances: Vec<f32> = match std::env::args().nth(2) {
+        None => DISTANCES_M.to_vec(),
+        Some(list) => list
+            .split(',')
+            .map(|d| {
+                d.trim()
+                    .parse::<f32>()
+                    .ok()
+                    .filter(|d| d.is_finite() && *d > 0.0)
+                    .ok_or_else(|| format!("DISTANCES: `{d}` is not a positive number of metres"))
+            })
+            .collect::<Result<_, _>>()?,
+    };
     std::fs::create_dir_all(out.join("images"))?;
     if std::env::var("OMP_THREAD_LIMIT").as_deref() != Ok("1") {
         eprintln!("note: OMP_THREAD_LIMIT is not 1: Tesseract may use several threads");
@@ -45,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
-    let total = faces.len() * DISTANCES_M.len() * ANGLES_DEG.len() * looks.len();
+    let total = faces.len() * distances.len() * ANGLES_DEG.len() * looks.len();
     let bar = ProgressBar::new(total as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} images, {eta} left")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -58,9 +73,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             world,
             *sign,
             *back,
-            &DISTANCES_M,
+            &distances,
             &ANGLES_DEG,
             &looks,
+            &IdentificationConfig::default(),
         )?;
         bar.inc(rs.len() as u64);
         for r in rs {
@@ -109,7 +125,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         print!(" {a:+}° |");
     }
     println!(" all |\n| --- |{}", " --- |".repeat(ANGLES_DEG.len() + 1));
-    for d in DISTANCES_M {
+    for &d in &distances {
         let dk = (d * 10.0).round() as u32;
         print!("| {d} m |");
         let mut sum = (0, 0);
@@ -133,7 +149,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         " point error median / max (m) |\n| --- |{}",
         " --- |".repeat(looks.len() + 1)
     );
-    for d in DISTANCES_M {
+    for &d in &distances {
         let dk = (d * 10.0).round() as u32;
         print!("| {d} m |");
         for l in &looks {

@@ -10,9 +10,14 @@
 //!    ([`SECOND_PASS_SCALE`]): Tesseract misses some lines of a near board (large letters,
 //!    slanted by perspective) that it reads when they are half the size, and the other way
 //!    round (measured on the rendered signs at 1 m: 89.0 % of strings read by the full-size
-//!    pass, 88.4 % by the half-size one, 92.8 % by either). [`merge_second_pass`] keeps a
+//!    pass, 88.4 % by the half-size one, 92.8 % by either). [`merge_pass`] keeps a
 //!    second-pass line unless the first pass read the same text over it, so one sign line
-//!    seen by both passes is one observation, not two.
+//!    seen by both passes is one observation, not two. Then, with the depth image
+//!    ([`TesseractReader::read_rgbd`]), each oblique vertical plane the frame shows (at most
+//!    two, seen 15–65° off their normal) is read once more from a virtual camera turned to
+//!    face it ([`crate::plane_rectification`]): its lines level, its letters no longer
+//!    foreshortened. The view's words are mapped back into the frame's pixels and merged the
+//!    same way.
 //! 2. **Lines**: the words of one Tesseract line, in reading order, make one string (a sign's
 //!    line "home care" is one landmark string, as in the world file and the filter).
 //! 3. **Dictionary filter**: a line is kept when a term of the product dictionary matches it
@@ -39,6 +44,9 @@
 //!
 //! Everything but step 1 is plain code, built without the `ocr` feature and tested on its own.
 
+use crate::plane_rectification::RectificationConfig;
+#[cfg(feature = "ocr")]
+use crate::plane_rectification::{mul3, oblique_planes};
 use contextslam_core::context_ekf::RangeBearing;
 use contextslam_core::context_map::TEXT_MAX_BYTES;
 use contextslam_core::product_match::term_matches;
@@ -82,6 +90,18 @@ pub enum OcrError {
         /// The camera's height.
         height: u32,
     },
+    /// An RGB image whose size does not match the intrinsics.
+    #[error("RGB image: {got_width}×{got_height} pixels for a {width}×{height} camera")]
+    ImageSize {
+        /// The image's width.
+        got_width: u32,
+        /// The image's height.
+        got_height: u32,
+        /// The camera's width.
+        width: u32,
+        /// The camera's height.
+        height: u32,
+    },
     /// Intrinsics that describe no camera.
     #[error("camera intrinsics {0:?}: need 1..=8192 px sides, finite positive focal lengths")]
     BadIntrinsics(PinholeIntrinsics),
@@ -93,7 +113,8 @@ pub type LineKey = (u32, u32, u32);
 /// The second OCR pass's scale of the image (see the [module docs](self)).
 pub const SECOND_PASS_SCALE: f32 = 0.5;
 
-/// Block numbers of second-pass words start here, so its lines never join a first-pass line.
+/// Block numbers of the words of pass `p` (0 the full-size one, 1 the half-size one, 2… the
+/// rectified views) start at `p ×` this, so one pass's lines never join another's.
 pub const SECOND_PASS_BLOCK: u32 = 1 << 20;
 
 /// One line of OCR words: Tesseract's key, its words left to right and their box.
@@ -149,12 +170,13 @@ fn group_lines(words: &[OcrWord]) -> Vec<WordLine<'_>> {
     lines
 }
 
-/// The words of `second` (a pass over the same image, its boxes already in the first pass's
-/// pixels) to add to `first`'s: every line of it except one whose text a first-pass line with
-/// an overlapping box has too (the same sign line, read twice). Its block numbers are moved
-/// past [`SECOND_PASS_BLOCK`], so its lines stay its own.
+/// The words of `second` (a further pass over the same image, its boxes already in the first
+/// pass's pixels) to add to `first`'s (the words of the passes before it): every line of it
+/// except one whose text a line of `first` with an overlapping box has too (the same sign
+/// line, read twice). Its block numbers are moved past `pass ×` [`SECOND_PASS_BLOCK`], so
+/// its lines stay its own.
 #[must_use]
-pub fn merge_second_pass(first: &[OcrWord], second: Vec<OcrWord>) -> Vec<OcrWord> {
+pub fn merge_pass(first: &[OcrWord], second: Vec<OcrWord>, pass: u32) -> Vec<OcrWord> {
     let seen: Vec<([i64; 4], String)> = group_lines(first)
         .iter()
         .map(|l| (l.bbox, l.text().to_lowercase()))
@@ -174,7 +196,10 @@ pub fn merge_second_pass(first: &[OcrWord], second: Vec<OcrWord>) -> Vec<OcrWord
         .into_iter()
         .filter(|w| !repeated.contains(&w.line))
         .map(|mut w| {
-            w.line.0 = w.line.0.saturating_add(SECOND_PASS_BLOCK);
+            w.line.0 = w
+                .line
+                .0
+                .saturating_add(SECOND_PASS_BLOCK.saturating_mul(pass));
             w
         })
         .collect()
@@ -275,9 +300,12 @@ pub fn parse_tesseract_tsv(tsv: &str) -> Result<Vec<OcrWord>, OcrError> {
     Ok(out)
 }
 
-/// The settings of steps 3–5.
+/// The settings of step 1's rectified views and of steps 3–5.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct IdentificationConfig {
+    /// Which oblique planes get a view of their own, read as from in front
+    /// ([`crate::plane_rectification`]).
+    pub rectification: RectificationConfig,
     /// `φ_min` of the dictionary match (as the product function's).
     pub phi_min: f32,
     /// Least Tesseract word confidence (0–100) for a line to count.
@@ -303,6 +331,7 @@ impl Default for IdentificationConfig {
     /// 0.005 z²) and 0.01 rad.
     fn default() -> Self {
         IdentificationConfig {
+            rectification: RectificationConfig::default(),
             phi_min: 0.7,
             min_confidence: 40.0,
             depth_search_steps: 3,
@@ -586,7 +615,7 @@ impl TesseractReader {
     }
 
     /// Reads the words of an RGB image: at full size, then at [`SECOND_PASS_SCALE`] (the
-    /// second pass's new lines added by [`merge_second_pass`], their boxes in full-size
+    /// second pass's new lines added by [`merge_pass`], their boxes in full-size
     /// pixels).
     ///
     /// # Errors
@@ -613,7 +642,67 @@ impl TesseractReader {
                     word
                 })
                 .collect();
-            let extra = merge_second_pass(&words, second);
+            let extra = merge_pass(&words, second, 1);
+            words.extend(extra);
+        }
+        Ok(words)
+    }
+
+    /// [`TesseractReader::read`], then one pass over the view of each oblique plane the depth
+    /// image shows ([`crate::plane_rectification`]): a board seen from the side read as if
+    /// from in front. The views' new lines are added by [`merge_pass`], their boxes mapped
+    /// back into the frame's pixels.
+    ///
+    /// # Errors
+    /// As [`TesseractReader::read`]; [`OcrError::BadIntrinsics`], [`OcrError::DepthSize`] or
+    /// [`OcrError::ImageSize`] when the intrinsics describe no camera or the images do not
+    /// match them.
+    pub fn read_rgbd(
+        &mut self,
+        rgb: &image::RgbImage,
+        depth: &[f32],
+        k: &PinholeIntrinsics,
+        camera: &CameraPose,
+        cfg: &IdentificationConfig,
+    ) -> Result<Vec<OcrWord>, OcrError> {
+        check_frame(depth, k)?;
+        let (got_width, got_height) = rgb.dimensions();
+        if (got_width, got_height) != (k.width, k.height) {
+            return Err(OcrError::ImageSize {
+                got_width,
+                got_height,
+                width: k.width,
+                height: k.height,
+            });
+        }
+        let mut words = self.read(rgb)?;
+        let views = oblique_planes(depth, k, camera, &cfg.rectification);
+        for (pass, view) in (2u32..).zip(&views) {
+            let seen = self.read_once(&warp_to_view(rgb, view)?)?;
+            let (w, h) = (k.width as f32, k.height as f32);
+            let back: Vec<OcrWord> = seen
+                .into_iter()
+                .filter_map(|mut word| {
+                    let b = view.image_box([
+                        word.left as f32,
+                        word.top as f32,
+                        (word.left + word.width) as f32,
+                        (word.top + word.height) as f32,
+                    ])?;
+                    let (x0, y0) = (b[0].clamp(0.0, w), b[1].clamp(0.0, h));
+                    let (x1, y1) = (b[2].clamp(0.0, w), b[3].clamp(0.0, h));
+                    // A word that maps outside the frame was read off the view's margin.
+                    if x1 <= x0 || y1 <= y0 {
+                        return None;
+                    }
+                    word.left = x0 as u32;
+                    word.top = y0 as u32;
+                    word.width = (x1 - x0).ceil() as u32;
+                    word.height = (y1 - y0).ceil() as u32;
+                    Some(word)
+                })
+                .collect();
+            let extra = merge_pass(&words, back, pass);
             words.extend(extra);
         }
         Ok(words)
@@ -638,6 +727,44 @@ impl TesseractReader {
     }
 }
 
+/// The image of a plane's view: `rgb` resampled (bilinear, kornia-imgproc's perspective
+/// warp) through the view's homography, black where the view sees outside the frame.
+#[cfg(feature = "ocr")]
+fn warp_to_view(
+    rgb: &image::RgbImage,
+    view: &crate::plane_rectification::PlaneView,
+) -> Result<image::RgbImage, OcrError> {
+    use kornia_image::{Image, ImageSize};
+    let engine = |e: kornia_image::ImageError| OcrError::Engine(format!("view warp: {e}"));
+    let (w, h) = rgb.dimensions();
+    let src = Image::<u8, 3>::new(
+        ImageSize {
+            width: w as usize,
+            height: h as usize,
+        },
+        rgb.as_raw().clone(),
+    )
+    .map_err(engine)?;
+    let mut dst = Image::<u8, 3>::from_size_val(
+        ImageSize {
+            width: view.width as usize,
+            height: view.height as usize,
+        },
+        0,
+    )
+    .map_err(engine)?;
+    // kornia's pixel (x, y) is this crate's (x + ½, y + ½): M = T(−½) · H · T(½).
+    let hm = view.to_view;
+    let shift = |m: [f32; 9]| {
+        let t = [1.0, 0.0, 0.5, 0.0, 1.0, 0.5, 0.0, 0.0, 1.0];
+        let ti = [1.0, 0.0, -0.5, 0.0, 1.0, -0.5, 0.0, 0.0, 1.0];
+        mul3(&ti, &mul3(&m, &t))
+    };
+    kornia_imgproc::warp::warp_perspective_u8(&src, &mut dst, &shift(hm)).map_err(engine)?;
+    image::RgbImage::from_raw(view.width, view.height, dst.into_vec())
+        .ok_or_else(|| OcrError::Engine("view warp: wrong buffer size".to_string()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -652,6 +779,10 @@ mod tests {
             cx: 32.0,
             cy: 24.0,
         }
+    }
+
+    fn all_words(a: &[OcrWord], b: &[OcrWord]) -> Vec<OcrWord> {
+        a.iter().chain(b).cloned().collect()
     }
 
     fn word(text: &str, left: u32, line: LineKey) -> OcrWord {
@@ -685,11 +816,18 @@ mod tests {
             // A line the first pass missed: kept.
             word("pasta", 5, (2, 1, 1)),
         ];
-        let added = merge_second_pass(&first, second);
+        let added = merge_pass(&first, second, 1);
         let texts: Vec<&str> = added.iter().map(|w| w.text.as_str()).collect();
         assert_eq!(texts, ["tee", "tea", "pasta"]);
         // Their lines are their own: none shares a key with a first-pass line.
         assert!(added.iter().all(|w| w.line.0 >= SECOND_PASS_BLOCK));
+        // A third pass's lines move past the second's.
+        let third = merge_pass(
+            &all_words(&first, &added),
+            vec![word("rice", 5, (1, 1, 1))],
+            2,
+        );
+        assert_eq!(third[0].line.0, 1 + 2 * SECOND_PASS_BLOCK);
         assert!(added.iter().all(|w| first.iter().all(|f| f.line != w.line)));
         // So the lines of the merged words are the first pass's plus the new ones.
         let mut all = first.clone();

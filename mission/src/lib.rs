@@ -19,6 +19,7 @@ pub mod mcap_recording;
 pub mod mcap_replay;
 pub mod navigation;
 pub mod odometry_sync;
+pub mod plane_rectification;
 pub mod pose2d;
 #[cfg(feature = "apriltag")]
 pub mod product_detection;

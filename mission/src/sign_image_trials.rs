@@ -76,7 +76,7 @@ fn normalized(s: &str) -> String {
 }
 
 /// Renders `sign` (side `back` or front) of `world` alone at each distance, angle and look, and
-/// reads it.
+/// reads it with `cfg` (its rectification included: `max_planes` 0 reads without views).
 ///
 /// # Errors
 /// [`TrialError`] when the sign cannot be rendered or Tesseract fails.
@@ -90,6 +90,7 @@ pub fn sign_trials(
     distances_m: &[f32],
     angles_deg: &[f32],
     looks: &[NamedLook],
+    cfg: &IdentificationConfig,
 ) -> Result<Vec<SignImageResult>, TrialError> {
     let Some(s) = world.signs.get(sign) else {
         return Ok(Vec::new());
@@ -124,7 +125,6 @@ pub fn sign_trials(
         s.facing
     };
     let centre = s.board_centre();
-    let cfg = IdentificationConfig::default();
     let mut out = Vec::new();
     for &d in distances_m {
         for &a in angles_deg {
@@ -141,10 +141,10 @@ pub fn sign_trials(
             for nl in looks {
                 let frame = scene.render(&pose, &k, &nl.look)?;
                 let t0 = Instant::now();
-                let words = reader.read(&frame.rgb)?;
+                let words = reader.read_rgbd(&frame.rgb, &frame.depth, &k, &pose, cfg)?;
                 let ocr_ms = t0.elapsed().as_secs_f64() * 1e3;
                 // Every line, not only the dictionary's: the score is of reading.
-                let lines = read_lines(&words, &frame.depth, &k, &pose, &cfg)?;
+                let lines = read_lines(&words, &frame.depth, &k, &pose, cfg)?;
                 let mut read = 0;
                 let mut missed = Vec::new();
                 let mut errors = Vec::new();

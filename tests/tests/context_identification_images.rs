@@ -32,9 +32,10 @@ fn share(rs: &[SignImageResult]) -> f64 {
 }
 
 /// The goal is ≥ 95 % of the words at ≤ 3 m and up to ±40°; over these 45 images
-/// (even light) 2 and 3 m give 92.6 and 98.8 %, 1 m 86 % (text slanted by perspective across
-/// a board that fills the frame); the floor asserted here is 90 % over all, 85 % at each
-/// distance. Each word read lands within 5 cm + 2 % of the range of where the string is.
+/// (even light) 1 and 2 m give 100 %, 3 m 98.8 % (with the rectified views; without them 1 m
+/// gave 86 %: text slanted by perspective across a board that fills the frame); the floor
+/// asserted here is the goal over all and 93 % at each distance. Each word read lands within
+/// 5 cm + 2 % of the range of where the string is.
 #[test]
 fn store_signs_are_read_at_up_to_3_m_and_40_degrees() {
     let (font, mut reader) = (font(), reader());
@@ -52,6 +53,7 @@ fn store_signs_are_read_at_up_to_3_m_and_40_degrees() {
                 &[1.0, 2.0, 3.0],
                 &[-40.0, 0.0, 40.0],
                 looks,
+                &IdentificationConfig::default(),
             )
             .expect("renders and reads");
             all.extend(rs);
@@ -63,14 +65,14 @@ fn store_signs_are_read_at_up_to_3_m_and_40_degrees() {
         .map(|r| (r.sign, r.distance_m, r.angle_deg, r.missed.clone()))
         .collect();
     assert!(
-        share(&all) >= 0.9,
+        share(&all) >= 0.95,
         "read {:.3}; missed {missed:?}",
         share(&all)
     );
     for d in [1.0, 2.0, 3.0] {
         let at: Vec<_> = all.iter().filter(|r| r.distance_m == d).cloned().collect();
         assert!(
-            share(&at) >= 0.85,
+            share(&at) >= 0.93,
             "{d} m: read {:.3}; missed {missed:?}",
             share(&at)
         );
@@ -103,6 +105,7 @@ fn lighting_and_blur_at_2_m_and_the_far_limit() {
         &[2.0],
         &[0.0, 30.0],
         &looks,
+        &IdentificationConfig::default(),
     )
     .expect("renders and reads");
     for look in ["dim", "bright", "blur"] {
@@ -118,6 +121,7 @@ fn lighting_and_blur_at_2_m_and_the_far_limit() {
         &[6.0],
         &[0.0],
         &looks[..1],
+        &IdentificationConfig::default(),
     )
     .expect("renders and reads");
     assert!(far.iter().all(|r| r.read <= r.expected));
@@ -151,8 +155,10 @@ fn a_frame_gives_dictionary_strings_at_their_places_despite_depth_holes() {
             ..Look::default()
         };
         let frame = scene.render(&pose, &k, &look).expect("valid camera");
-        let words = reader.read(&frame.rgb).expect("reads");
         let cfg = IdentificationConfig::default();
+        let words = reader
+            .read_rgbd(&frame.rgb, &frame.depth, &k, &pose, &cfg)
+            .expect("reads");
         let got = identify(&words, &frame.depth, &k, &pose, &terms, &cfg).expect("sizes match");
         assert!(
             got.observations.len() >= 4,
@@ -227,4 +233,100 @@ fn the_closed_loop_on_rendered_images_finds_the_real_store_list() {
             );
         }
     }
+}
+
+/// The rectified views (`plane_rectification.rs`) are what reads a near board seen from the
+/// side: at 1 m and ±40° the full- and half-size passes alone miss strings of these boards
+/// (slanted lines, letters foreshortened), and with the view of the board's plane every
+/// string is read.
+#[test]
+fn a_near_board_seen_from_the_side_is_read_through_its_rectified_view() {
+    let (font, mut reader) = (font(), reader());
+    let looks = &standard_looks()[..1];
+    let with_views = IdentificationConfig::default();
+    let without = IdentificationConfig {
+        rectification: contextslam_mission::plane_rectification::RectificationConfig {
+            max_planes: 0,
+            ..with_views.rectification
+        },
+        ..with_views
+    };
+    let (mut plain, mut viewed) = (Vec::new(), Vec::new());
+    for (world, sign) in [("store-like", 0), ("real-store", 0), ("real-store", 1)] {
+        let w = builtin_worlds::load(world).expect("built in");
+        for (cfg, out) in [(&without, &mut plain), (&with_views, &mut viewed)] {
+            let rs = sign_trials(
+                &mut reader,
+                &font,
+                &w,
+                sign,
+                false,
+                &[1.0],
+                &[-40.0, 40.0],
+                looks,
+                cfg,
+            )
+            .expect("renders and reads");
+            out.extend(rs);
+        }
+    }
+    let missed = |rs: &[SignImageResult]| -> Vec<_> {
+        rs.iter()
+            .filter(|r| !r.missed.is_empty())
+            .map(|r| (r.sign, r.angle_deg, r.missed.clone()))
+            .collect()
+    };
+    assert!(
+        share(&plain) < share(&viewed),
+        "without views {:.3}, with {:.3}",
+        share(&plain),
+        share(&viewed)
+    );
+    assert!(
+        share(&viewed) >= 0.95,
+        "with views read {:.3}; missed {:?} (without views missed {:?})",
+        share(&viewed),
+        missed(&viewed),
+        missed(&plain)
+    );
+}
+
+/// A frame whose images do not match the camera is refused, naming which and how.
+#[test]
+fn a_frame_that_does_not_match_its_camera_is_refused() {
+    use contextslam_hal::PinholeIntrinsics;
+    use contextslam_mission::context_identification::OcrError;
+    let mut reader = reader();
+    let k = PinholeIntrinsics {
+        width: 32,
+        height: 24,
+        fx: 30.0,
+        fy: 30.0,
+        cx: 16.0,
+        cy: 12.0,
+    };
+    let pose = CameraPose {
+        position: [0.0, 0.0, 1.0],
+        yaw: 0.0,
+        pitch: 0.0,
+    };
+    let cfg = IdentificationConfig::default();
+    let rgb = image::RgbImage::new(32, 24);
+    let e = reader
+        .read_rgbd(&rgb, &[1.0; 10], &k, &pose, &cfg)
+        .unwrap_err();
+    assert!(matches!(e, OcrError::DepthSize { got: 10, .. }), "{e}");
+    let small = image::RgbImage::new(16, 24);
+    let e = reader
+        .read_rgbd(&small, &[1.0; 32 * 24], &k, &pose, &cfg)
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("16×24 pixels for a 32×24 camera"),
+        "{e}"
+    );
+    // A matching blank frame reads nothing and fails nothing.
+    let words = reader
+        .read_rgbd(&rgb, &[1.0; 32 * 24], &k, &pose, &cfg)
+        .expect("matching sizes");
+    assert!(words.is_empty());
 }
