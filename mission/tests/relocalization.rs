@@ -118,7 +118,7 @@ fn print_summary(label: &str, trials: &[RelocalizationTrial]) -> TrialSummary {
     );
     for t in trials {
         println!(
-            "  start ({:5.2}, {:5.2}, {:5.2}) err {:5.2} m {:5.3} rad accepted {} turns {} score {:7.2} runner-up {:?} inliers {:.2} texts {} points {} candidates {} hypotheses {}",
+            "  start ({:5.2}, {:5.2}, {:5.2}) err {:5.2} m {:5.3} rad accepted {} turns {} probes {} score {:7.2} runner-up {:?} inliers {:.2} texts {} points {} candidates {} hypotheses {}",
             t.start[0],
             t.start[1],
             t.start[2],
@@ -126,6 +126,7 @@ fn print_summary(label: &str, trials: &[RelocalizationTrial]) -> TrialSummary {
             t.error_rad,
             t.accepted,
             t.turns,
+            t.probes,
             t.answer.score,
             t.answer.runner_up,
             t.answer.inlier_fraction,
@@ -215,6 +216,14 @@ fn with_text(map: &SavedMap, label: &str) {
     assert!(s.success_rate >= 0.95, "success {}", s.success_rate);
     assert!(s.max_time_s <= 30.0, "time {}", s.max_time_s);
     assert_eq!(s.false_accepts, 0, "a wrong pose was accepted");
+    // A start left ambiguous by its first turn (an aisle's middle, where the half-turned pose
+    // sees the same) drives a probe before it turns again — this store has a free corridor
+    // of the probe's length from every start.
+    for t in &trials {
+        if t.turns >= 2 {
+            assert!(t.probes >= 1, "turned twice in place from {:?}", t.start);
+        }
+    }
     // The starts cover the store: the aisles and the open areas.
     let in_aisle = |t: &&RelocalizationTrial| t.start[1] > 2.0 && t.start[1] < 8.0;
     assert!(trials.iter().filter(in_aisle).count() >= TRIALS / 4);

@@ -1,9 +1,9 @@
 //! Global relocalization in a saved context map (issue 8): where is the robot, when it does not
 //! know where it starts (carried, or rebooted mid-store)?
 //!
-//! The input is what the robot gathers while it turns in place: lidar scans (robot-frame hit
-//! points) and text sightings (string, range and bearing), each stamped with the odometry pose
-//! at its time; and the map of an earlier visit ([`crate::context_map_file::SavedMap`]): its
+//! The input is what the robot gathers while it turns in place (and on the short probe it
+//! drives between turns, [`turn_and_relocalize`]): lidar scans (robot-frame hit points) and
+//! text sightings (string, range and bearing), each stamped with the odometry pose at its time; and the map of an earlier visit ([`crate::context_map_file::SavedMap`]): its
 //! finest occupancy level and its text landmarks. The output is the map pose of the odometry
 //! frame, with the score of the best hypothesis, that of the best *distinct* one, and whether
 //! the margin between them is clear enough to act on.
@@ -1046,7 +1046,8 @@ fn hill_climb(
     pose
 }
 
-/// How the robot gathers what [`relocalize`] needs: it turns in place.
+/// How the robot gathers what [`relocalize`] needs: it turns in place, and between turns
+/// drives a short probe to a new place.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TurnOptions {
     /// Turn rate (rad/s): slow enough that the 5 Hz text camera, ±1 rad wide, sees every sign
@@ -1058,6 +1059,17 @@ pub struct TurnOptions {
     pub budget_s: f64,
     /// Pass the text sightings to the method (false: the laser alone).
     pub use_text: bool,
+    /// Length of the probe driven between two turns (m); 0: the turns are all made in place.
+    /// A second turn where the first was made sees the same things again; a metre away it
+    /// sees past what hid them (in a symmetric aisle, toward one end and the signs beyond).
+    pub probe_m: f32,
+    /// Speed of the probe (m/s): slow, as the robot does not yet know where it is.
+    pub probe_speed_mps: f32,
+    /// Half-width of the corridor the probe must find free in the scans (m): the robot's
+    /// radius (0.22 m) and a margin.
+    pub probe_half_width_m: f32,
+    /// The probe stops when anything in that corridor is nearer than this, ahead (m).
+    pub probe_stop_m: f32,
 }
 
 impl Default for TurnOptions {
@@ -1067,6 +1079,10 @@ impl Default for TurnOptions {
             max_turns: 2,
             budget_s: 30.0,
             use_text: true,
+            probe_m: 1.5,
+            probe_speed_mps: 0.3,
+            probe_half_width_m: 0.32,
+            probe_stop_m: 0.5,
         }
     }
 }
@@ -1085,6 +1101,39 @@ pub struct Declared {
     pub compute_ms: f64,
     /// Turns made.
     pub turns: u32,
+    /// Probes driven between turns, and their length in all by odometry (m).
+    pub probes: u32,
+    /// … (m).
+    pub probed_m: f32,
+}
+
+/// The heading (robot frame, rad) of the longest free corridor `half_width` wide in `points`
+/// (robot frame), among every 10°, and its free length (capped at `cap`); the least turn
+/// wins a tie. `None` without points.
+#[must_use]
+pub fn free_heading(points: &[[f32; 2]], half_width: f32, cap: f32) -> Option<(f32, f32)> {
+    if points.is_empty() {
+        return None;
+    }
+    let mut best: Option<(f32, f32)> = None;
+    for k in 0..36 {
+        // 0, +10°, −10°, +20°, … : the least turn first, so it wins ties.
+        let step = (k + 1) / 2;
+        let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+        let a = sign * step as f32 * PI / 18.0;
+        let (s, c) = a.sin_cos();
+        let free = points
+            .iter()
+            .filter_map(|p| {
+                let (along, across) = (p[0] * c + p[1] * s, -p[0] * s + p[1] * c);
+                (along > 0.0 && across.abs() < half_width).then_some(along)
+            })
+            .fold(cap, f32::min);
+        if best.is_none_or(|(_, f)| free > f + 1e-3) {
+            best = Some((wrap_angle(a), free));
+        }
+    }
+    best
 }
 
 /// Robot-frame hit points of one scan: finite ranges within the lidar's limits, through the
@@ -1117,6 +1166,15 @@ pub fn scan_points(
 /// accepted answer, or the last one when the turns or the budget run out; then stops and waits
 /// for the base to come to rest. A device error is skipped (the next tick polls again).
 ///
+/// Between two turns, when a probe and another turn fit in the budget, the robot drives a
+/// probe ([`TurnOptions::probe_m`]) along the longest free corridor its last turn's scans
+/// show ([`free_heading`]: turned to face it, then straight, slowly), so the next turn is
+/// made where other things are in view; everything gathered on the way keeps its odometry,
+/// so one answer uses all of it. The probe never leaves what the scans show free: it needs
+/// its length plus [`TurnOptions::probe_stop_m`] of free corridor to start, and stops (and
+/// waits, or turns from where it is once half-way) whenever the latest scan has anything in
+/// the corridor within `probe_stop_m` — a shopper stepping in.
+///
 /// Bounded: `budget_s` of control ticks, plus one second to stop.
 ///
 /// # Errors
@@ -1148,11 +1206,29 @@ pub fn turn_and_relocalize<H: crate::search::host::RobotHost>(
     let mut scans: Vec<ScanSample> = Vec::new();
     let mut texts: Vec<TextSample> = Vec::new();
     let mut odometry: Option<Pose2> = None;
-    let (mut turned, mut turns, mut last_scan_us) = (0.0f32, 0u32, start);
+    let (mut turns, mut probes, mut probed_m, mut last_scan_us) = (0u32, 0u32, 0.0f32, start);
     let mut declared: Option<(Relocalization, f64)> = None;
-    let spin = VelocityCommand {
-        linear_mps: 0.0,
-        angular_rps: rate,
+    let probe_on = turn.probe_m.is_finite()
+        && turn.probe_m > 0.0
+        && turn.probe_speed_mps.is_finite()
+        && turn.probe_speed_mps > 0.0;
+    // A probe's time: the turn to face its heading, the drive, a margin.
+    let probe_us = |a: f32| {
+        (f64::from(a.abs() / rate + turn.probe_m / turn.probe_speed_mps) * 1e6 * 1.1) as i64
+    };
+    /// What the robot is doing.
+    #[derive(Clone, Copy)]
+    enum Phase {
+        /// Turning; the angle turned so far, and the first scan of this turn.
+        Turn { turned: f32, first_scan: usize },
+        /// Turning to face the probe's heading (odometry yaw).
+        Face { target: f32 },
+        /// Driving the probe from `from`.
+        Drive { from: Pose2 },
+    }
+    let mut phase = Phase::Turn {
+        turned: 0.0,
+        first_scan: 0,
     };
     let attempt = |scans: &[ScanSample], texts: &[TextSample]| {
         let used: &[TextSample] = if turn.use_text { texts } else { &[] };
@@ -1160,14 +1236,46 @@ pub fn turn_and_relocalize<H: crate::search::host::RobotHost>(
         relocalize(grid, landmarks, scans, used, params)
             .map(|a| (a, t0.elapsed().as_secs_f64() * 1e3))
     };
-    let ticks = budget_us / TICK_US + 1;
+    // The latest scan's points (robot frame) nearer than `probe_stop_m` in the corridor ahead.
+    let blocked = |scans: &[ScanSample]| {
+        scans.last().is_some_and(|s| {
+            s.points.iter().any(|p| {
+                p[0] > 0.0 && p[0] < turn.probe_stop_m && p[1].abs() < turn.probe_half_width_m
+            })
+        })
+    };
+    // The scans the declared answer used, and the time of the last of them.
+    let (mut used_scans, mut answer_scan_us) = (0usize, start);
+    let ticks = (budget_us / TICK_US).max(1);
     for k in 1..=ticks {
-        // A base that refuses the command does not turn; the budget then ends the attempt.
-        let _ = host.send_velocity(spin);
+        let command = match phase {
+            Phase::Turn { .. } => VelocityCommand {
+                linear_mps: 0.0,
+                angular_rps: rate,
+            },
+            Phase::Face { target } => {
+                let left = odometry.map_or(0.0, |o| wrap_angle(target - o.theta));
+                VelocityCommand {
+                    linear_mps: 0.0,
+                    // Slowing over the last 0.3 rad, so it does not overshoot.
+                    angular_rps: (left / 0.3).clamp(-1.0, 1.0) * rate,
+                }
+            }
+            Phase::Drive { .. } => VelocityCommand {
+                linear_mps: if blocked(&scans) {
+                    0.0
+                } else {
+                    turn.probe_speed_mps
+                },
+                angular_rps: 0.0,
+            },
+        };
+        // A base that refuses the command does not move; the budget then ends the attempt.
+        let _ = host.send_velocity(command);
         host.wait_until(Timestamp(start + k * TICK_US));
         if let Ok(Some(o)) = host.poll_odometry() {
-            if let Some(prev) = odometry {
-                turned += contextslam_core::geometry::wrap_angle(o.pose.theta - prev.theta).abs();
+            if let (Some(prev), Phase::Turn { turned, .. }) = (odometry, &mut phase) {
+                *turned += wrap_angle(o.pose.theta - prev.theta).abs();
             }
             odometry = Some(o.pose);
         }
@@ -1188,21 +1296,84 @@ pub fn turn_and_relocalize<H: crate::search::host::RobotHost>(
                 });
             }
         }
-        let done = (turned / full) as u32;
-        if done > turns && !scans.is_empty() {
-            turns = done;
-            let (answer, ms) = attempt(&scans, &texts)?;
-            declared = Some((answer, ms));
-            let another_fits = host.now().micros() - start + turn_us <= budget_us;
-            if answer.accepted || turns >= turn.max_turns || !another_fits {
-                break;
+        let elapsed = host.now().micros() - start;
+        match phase {
+            Phase::Turn { turned, first_scan } if turned >= full && !scans.is_empty() => {
+                turns += 1;
+                let (answer, ms) = attempt(&scans, &texts)?;
+                declared = Some((answer, ms));
+                (used_scans, answer_scan_us) = (scans.len(), last_scan_us);
+                // What follows is worth its time if at least half a turn fits: the lidar sees
+                // all round at every instant, half a turn shows the camera half the place,
+                // and the budget's end makes the last attempt on what was gathered.
+                let half_turn = turn_us / 2;
+                if answer.accepted || turns >= turn.max_turns || elapsed + half_turn > budget_us {
+                    break;
+                }
+                // The probe's heading from this turn's scans, carried into the robot's
+                // frame now.
+                let here = odo.inverse();
+                let points: Vec<[f32; 2]> = scans
+                    .get(first_scan..)
+                    .unwrap_or(&[])
+                    .iter()
+                    .flat_map(|s| {
+                        let to_here = here.compose(&s.odometry);
+                        s.points.iter().map(move |p| to_here.transform_point(*p))
+                    })
+                    .collect();
+                let need = turn.probe_m + turn.probe_stop_m;
+                let heading =
+                    free_heading(&points, turn.probe_half_width_m, need).filter(|&(a, free)| {
+                        probe_on && free >= need && elapsed + probe_us(a) + half_turn <= budget_us
+                    });
+                phase = match heading {
+                    Some((a, _)) => Phase::Face {
+                        target: wrap_angle(odo.theta + a),
+                    },
+                    None => Phase::Turn {
+                        turned: 0.0,
+                        first_scan: scans.len(),
+                    },
+                };
             }
+            Phase::Face { target } if wrap_angle(target - odo.theta).abs() < 0.03 => {
+                phase = Phase::Drive { from: odo };
+            }
+            Phase::Drive { from } => {
+                let driven = (odo.x - from.x).hypot(odo.y - from.y);
+                // Blocked for good or done: turn again from here.
+                if driven >= turn.probe_m || (blocked(&scans) && elapsed + turn_us > budget_us) {
+                    probes += 1;
+                    probed_m += driven;
+                    phase = Phase::Turn {
+                        turned: 0.0,
+                        first_scan: scans.len(),
+                    };
+                } else if blocked(&scans) {
+                    // Someone stepped in: wait here (the budget bounds it), or turn if the
+                    // probe has gone some way.
+                    if driven >= 0.5 * turn.probe_m {
+                        probes += 1;
+                        probed_m += driven;
+                        phase = Phase::Turn {
+                            turned: 0.0,
+                            first_scan: scans.len(),
+                        };
+                    }
+                }
+            }
+            _ => {}
         }
     }
     let (answer, compute_ms) = match declared {
-        Some(d) => d,
-        // The budget ended before a full turn: what was gathered is used as it is.
-        None => attempt(&scans, &texts)?,
+        Some(d) if d.0.accepted || used_scans == scans.len() => d,
+        // The budget ended before a full turn, or part-way through one after a probe: what
+        // was gathered is used as it is.
+        _ => {
+            answer_scan_us = last_scan_us;
+            attempt(&scans, &texts)?
+        }
     };
     // Come to rest (a second of stop commands at the tick), then read where odometry ended.
     let end = host.now().micros();
@@ -1216,15 +1387,51 @@ pub fn turn_and_relocalize<H: crate::search::host::RobotHost>(
     Ok(Declared {
         answer,
         odometry: odometry.unwrap_or(Pose2::IDENTITY),
-        time_us: last_scan_us - start,
+        time_us: answer_scan_us - start,
         compute_ms,
         turns,
+        probes,
+        probed_m,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// In an aisle (shelves 0.6 m to each side, an end wall 0.8 m ahead) the longest free
+    /// corridor is back down the aisle; in a closet nothing is free beyond its walls; with no points
+    /// there is no heading.
+    #[test]
+    fn the_probe_goes_down_the_longest_free_corridor() {
+        let mut aisle = Vec::new();
+        for i in 0..=96 {
+            let x = -4.0 + 0.05 * i as f32;
+            aisle.push([x, 0.6]);
+            aisle.push([x, -0.6]);
+        }
+        for j in 0..24 {
+            aisle.push([0.8, -0.6 + 0.05 * j as f32]);
+        }
+        // Back down the aisle: within 10° of straight back every corridor is free to the cap
+        // (the least turn of those wins), and every other one meets a shelf or the wall.
+        let (a, free) = free_heading(&aisle, 0.32, 1.5).unwrap();
+        assert!((a.abs() - PI).abs() < 0.18, "heading {a}");
+        assert!((free - 1.5).abs() < 1e-6, "capped: {free}");
+        // Free corridors tie at the cap: the least turn wins.
+        let open: Vec<[f32; 2]> = vec![[5.0, 5.0]];
+        assert_eq!(free_heading(&open, 0.32, 1.5).unwrap().0, 0.0);
+        // A closet 0.4 m each way: nothing reaches the 1.5 m a probe needs.
+        let closet: Vec<[f32; 2]> = (0..72)
+            .map(|k| {
+                let t = k as f32 * PI / 36.0;
+                [0.4 * t.cos(), 0.4 * t.sin()]
+            })
+            .collect();
+        let (_, free) = free_heading(&closet, 0.32, 1.5).unwrap();
+        assert!(free < 0.5, "{free}");
+        assert!(free_heading(&[], 0.32, 1.5).is_none());
+    }
 
     /// The exact transform against brute force on a small random pattern.
     #[test]

@@ -86,6 +86,8 @@ pub struct RelocalizationTrial {
     pub compute_ms: f64,
     /// Turns made.
     pub turns: u32,
+    /// Probes driven between them.
+    pub probes: u32,
     /// The declared answer.
     pub answer: Relocalization,
 }
@@ -304,7 +306,7 @@ fn one_trial(
         sim.truth(),
         d.time_us,
         d.compute_ms,
-        d.turns,
+        (d.turns, d.probes),
     ))
 }
 
@@ -314,7 +316,7 @@ fn judge(
     truth: Pose2,
     time_us: i64,
     compute_ms: f64,
-    turns: u32,
+    (turns, probes): (u32, u32),
 ) -> RelocalizationTrial {
     let error_m = (answer.pose.x - truth.x).hypot(answer.pose.y - truth.y);
     let error_rad = wrap_angle(answer.pose.theta - truth.theta).abs();
@@ -329,6 +331,7 @@ fn judge(
         accepted: answer.accepted,
         compute_ms,
         turns,
+        probes,
         answer,
     }
 }
