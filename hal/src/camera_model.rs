@@ -114,6 +114,20 @@ impl CameraPose {
         [dot(q, r), dot(q, d), dot(q, f)]
     }
 
+    /// The ray through pixel `(u, v)` (fractional, pixel centres at +0.5) of a camera with
+    /// intrinsics `k` at this pose, in the parent frame, scaled so its optical-axis component
+    /// is 1: the point at z-depth `d` is `position + d · ray`.
+    #[must_use]
+    pub fn ray(&self, k: &PinholeIntrinsics, u: f32, v: f32) -> [f32; 3] {
+        let q = k.unproject(u, v, 1.0);
+        let (r, d, f) = self.axes();
+        [
+            q[0] * r[0] + q[1] * d[0] + q[2] * f[0],
+            q[0] * r[1] + q[1] * d[1] + q[2] * f[1],
+            q[0] * r[2] + q[1] * d[2] + q[2] * f[2],
+        ]
+    }
+
     /// A point of the optical frame in the parent frame.
     #[must_use]
     pub fn to_parent(&self, q: [f32; 3]) -> [f32; 3] {
@@ -170,6 +184,12 @@ mod tests {
             let (r, d, f) = pose.axes();
             prop_assert!((dot(r, r) - 1.0).abs() < 1e-5 && (dot(d, d) - 1.0).abs() < 1e-5);
             prop_assert!(dot(r, d).abs() < 1e-5 && dot(r, f).abs() < 1e-5 && dot(d, f).abs() < 1e-5);
+            // The pixel's ray reaches, at the depth, the point the pixel unprojects to.
+            let ray = pose.ray(&k, u, v);
+            for i in 0..3 {
+                let on_ray = pose.position[i] + depth * ray[i];
+                prop_assert!((on_ray - p[i]).abs() < 1e-3, "{ray:?} at {depth}: {p:?}");
+            }
         }
     }
 

@@ -20,20 +20,13 @@ fn plane_hit(ray: [f32; 3], c: [f32; 3], n: [f32; 2]) -> Option<f32> {
 }
 
 fn frame(k: &PinholeIntrinsics, cam: &CameraPose) -> Vec<f32> {
-    let (r, d, f) = cam.axes();
     let turn = 40f32.to_radians();
     let board_n = [-(turn.cos()), turn.sin()];
     let along = [turn.sin(), turn.cos()];
     let mut depth = vec![f32::NAN; (k.width * k.height) as usize];
     for v in 0..k.height {
         for u in 0..k.width {
-            let q = k.unproject(u as f32 + 0.5, v as f32 + 0.5, 1.0);
-            // The ray in the camera-centred parent frame, at unit optical depth.
-            let ray = [
-                q[0] * r[0] + q[1] * d[0] + q[2] * f[0],
-                q[0] * r[1] + q[1] * d[1] + q[2] * f[1],
-                q[0] * r[2] + q[1] * d[2] + q[2] * f[2],
-            ];
+            let ray = cam.ray(k, u as f32 + 0.5, v as f32 + 0.5);
             let mut best = f32::INFINITY;
             if let Some(t) = plane_hit(ray, [1.0, 0.0, 0.0], board_n) {
                 let p = [ray[0] * t - 1.0, ray[1] * t, ray[2] * t];

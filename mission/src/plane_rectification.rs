@@ -120,7 +120,7 @@ impl Default for RectificationConfig {
 ///
 /// Invariant ([`PlaneView::is_valid`]): `width` and `height` in
 /// `1..=`[`PinholeIntrinsics::MAX_SIDE`], both homographies finite, `to_image · to_view` the
-/// identity up to scale.
+/// identity up to scale (within f32 rounding of their entries' sizes).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlaneView {
     /// Frame pixel → view pixel.
@@ -155,10 +155,15 @@ impl PlaneView {
         }
         let p = mul3(&self.to_image, &self.to_view);
         let s = p[8];
+        // f32 rounding of the product grows with the factors' sizes (a view far off the
+        // frame's axis has entries in the tens of thousands): the tolerance follows them.
+        let norm = |m: &[f32; 9]| m.iter().map(|v| v * v).sum::<f32>().sqrt();
+        let tol = (1e-5 * norm(&self.to_image) * norm(&self.to_view) / s.abs()).max(1e-3);
         s.abs() > f32::EPSILON
+            && tol.is_finite()
             && p.iter().enumerate().all(|(i, v)| {
                 let want = if i % 4 == 0 { 1.0 } else { 0.0 };
-                (v / s - want).abs() < 1e-3
+                (v / s - want).abs() < tol
             })
     }
 
@@ -555,16 +560,10 @@ mod tests {
     ) -> Vec<f32> {
         let n = [normal_yaw.cos(), normal_yaw.sin(), 0.0];
         let c = [centre[0], centre[1], cam.position[2]];
-        let (r, d, f) = cam.axes();
         let mut depth = vec![f32::NAN; (k.width * k.height) as usize];
         for v in 0..k.height {
             for u in 0..k.width {
-                let q = k.unproject(u as f32 + 0.5, v as f32 + 0.5, 1.0);
-                let ray = [
-                    q[0] * r[0] + q[1] * d[0] + q[2] * f[0],
-                    q[0] * r[1] + q[1] * d[1] + q[2] * f[1],
-                    q[0] * r[2] + q[1] * d[2] + q[2] * f[2],
-                ];
+                let ray = cam.ray(k, u as f32 + 0.5, v as f32 + 0.5);
                 let denom = dot(ray, n);
                 if denom.abs() < 1e-6 {
                     continue;
@@ -657,12 +656,10 @@ mod tests {
             pitch: -0.6,
             ..LEVEL
         };
-        let (r, d, f) = down.axes();
         let mut floor = vec![f32::NAN; (k.width * k.height) as usize];
         for v in 0..k.height {
             for u in 0..k.width {
-                let q = k.unproject(u as f32 + 0.5, v as f32 + 0.5, 1.0);
-                let dz = q[0] * r[2] + q[1] * d[2] + q[2] * f[2];
+                let dz = down.ray(&k, u as f32 + 0.5, v as f32 + 0.5)[2];
                 if dz < -1e-3 {
                     floor[(v * k.width + u) as usize] = 1.2 / -dz;
                 }
