@@ -12,7 +12,11 @@
 //! pillars (cylinders) are flat-shaded occluders; the floor is a grey plane. Product tags are
 //! drawn when the caller gives their printed patterns ([`SceneRenderer::add_tags`]: the
 //! simulator does not hold a tag family's codebook; the detector's library does). People are
-//! not drawn.
+//! drawn when the caller gives where they are at the frame's time
+//! ([`SceneRenderer::render_with_people`]): each as the upright cylinder that encloses both
+//! legs, to the person's height, in the colour of clothes — the body the geometric text
+//! camera's line of sight already stops at ([`crate::raycast::PersonBody::bounding_circle`]),
+//! so a shopper hides a sign in a rendered frame where it hides it from that camera.
 //!
 //! # The camera
 //! A pinhole camera ([`PinholeIntrinsics`], no lens distortion) at a [`CameraPose`] (position, yaw,
@@ -311,11 +315,12 @@ enum Solid {
         yaw: f32,
         height: f32,
     },
-    /// An upright cylinder.
+    /// An upright cylinder: a pillar, or a person's body (`person`, drawn in clothes' colour).
     Column {
         center: [f32; 2],
         radius: f32,
         height: f32,
+        person: bool,
     },
 }
 
@@ -577,6 +582,7 @@ impl SceneRenderer {
                 center: p.center,
                 radius: p.radius,
                 height: p.height,
+                person: false,
             });
         }
         Ok(SceneRenderer { boards, solids })
@@ -658,7 +664,22 @@ impl SceneRenderer {
         k: &PinholeIntrinsics,
         look: &Look,
     ) -> Result<RenderedFrame, RenderError> {
-        self.render_culled(pose, k, look, true)
+        self.render_culled(pose, k, look, &[], true)
+    }
+
+    /// [`SceneRenderer::render`] with `people` where they are at the frame's time (see the
+    /// [module docs](self)); a person whose body is not finite or not positive is left out.
+    ///
+    /// # Errors
+    /// As [`SceneRenderer::render`].
+    pub fn render_with_people(
+        &self,
+        pose: &CameraPose,
+        k: &PinholeIntrinsics,
+        look: &Look,
+        people: &[crate::raycast::PersonBody],
+    ) -> Result<RenderedFrame, RenderError> {
+        self.render_culled(pose, k, look, people, true)
     }
 
     /// [`SceneRenderer::render`], with the pixel rectangles of the primitives (`cull`) or
@@ -668,11 +689,23 @@ impl SceneRenderer {
         pose: &CameraPose,
         k: &PinholeIntrinsics,
         look: &Look,
+        people: &[crate::raycast::PersonBody],
         cull: bool,
     ) -> Result<RenderedFrame, RenderError> {
         if !k.is_valid() {
             return Err(RenderError::BadIntrinsics(*k));
         }
+        let bodies = people.iter().filter_map(|p| {
+            let (center, radius) = p.bounding_circle();
+            (finite(&[center[0], center[1], radius, p.height]) && radius > 0.0 && p.height > 0.0)
+                .then_some(Solid::Column {
+                    center,
+                    radius,
+                    height: p.height,
+                    person: true,
+                })
+        });
+        let solids: Vec<Solid> = self.solids.iter().cloned().chain(bodies).collect();
         let (w, h) = (k.width, k.height);
         let (right, down, forward) = pose.axes();
         let mut rgb = RgbImage::new(w, h);
@@ -689,12 +722,11 @@ impl SceneRenderer {
         };
         let board_boxes: Vec<ScreenBox> =
             self.boards.iter().map(|b| cull_box(&b.corners())).collect();
-        let solid_boxes: Vec<ScreenBox> =
-            self.solids.iter().map(|s| cull_box(&s.corners())).collect();
+        let solid_boxes: Vec<ScreenBox> = solids.iter().map(|s| cull_box(&s.corners())).collect();
         let mut row_boards = Vec::with_capacity(self.boards.len());
-        let mut row_solids = Vec::with_capacity(self.solids.len());
+        let mut row_solids = Vec::with_capacity(solids.len());
         let mut px_boards = Vec::with_capacity(self.boards.len());
-        let mut px_solids = Vec::with_capacity(self.solids.len());
+        let mut px_solids = Vec::with_capacity(solids.len());
         for v in 0..h {
             let vi = i64::from(v);
             row_boards.clear();
@@ -703,7 +735,7 @@ impl SceneRenderer {
                 b[2] <= vi && vi <= b[3]
             }));
             row_solids.clear();
-            row_solids.extend((0..self.solids.len()).filter(|&i| {
+            row_solids.extend((0..solids.len()).filter(|&i| {
                 let b = solid_boxes[i];
                 b[2] <= vi && vi <= b[3]
             }));
@@ -728,8 +760,14 @@ impl SceneRenderer {
                     forward[1] + a * right[1] + b * down[1],
                     forward[2] + a * right[2] + b * down[2],
                 ];
-                let (t, shade) =
-                    self.trace(pose.position, ray, light, k.fx, &px_boards, &px_solids);
+                let (t, shade) = self.trace(
+                    pose.position,
+                    ray,
+                    light,
+                    k.fx,
+                    &px_boards,
+                    (&solids, &px_solids),
+                );
                 let i = v as usize * w as usize + u as usize;
                 let colour = shade.map(|c| (c * look.gain).clamp(0.0, 255.0));
                 rgb.put_pixel(u, v, image::Rgb(colour.map(|c| c.round() as u8)));
@@ -774,7 +812,7 @@ impl SceneRenderer {
         light: [f32; 3],
         f: f32,
         boards: &[usize],
-        solids: &[usize],
+        (all_solids, solids): (&[Solid], &[usize]),
     ) -> (f32, [f32; 3]) {
         let ray_len = dot(ray, ray).sqrt();
         let mut best = f32::INFINITY;
@@ -790,7 +828,7 @@ impl SceneRenderer {
                 colour = if check { [150.0; 3] } else { [135.0; 3] };
             }
         }
-        for s in solids.iter().filter_map(|&i| self.solids.get(i)) {
+        for s in solids.iter().filter_map(|&i| all_solids.get(i)) {
             if let Some((t, n)) = s.hit(origin, ray)
                 && t < best
             {
@@ -799,7 +837,8 @@ impl SceneRenderer {
                 let base = match s {
                     Solid::Wall { .. } => [180.0, 175.0, 165.0],
                     Solid::Block { .. } => [120.0, 125.0, 140.0],
-                    Solid::Column { .. } => [170.0, 170.0, 170.0],
+                    Solid::Column { person: false, .. } => [170.0, 170.0, 170.0],
+                    Solid::Column { person: true, .. } => [95.0, 75.0, 70.0],
                 };
                 colour = base.map(|c| c * lambert);
             }
@@ -873,6 +912,7 @@ impl Solid {
                 center,
                 radius,
                 height,
+                ..
             } => (
                 UNIT_SQUARE
                     .map(|[i, j]| [center[0] + i * radius, center[1] + j * radius])
@@ -963,6 +1003,7 @@ impl Solid {
                 center,
                 radius,
                 height,
+                ..
             } => {
                 let ox = [o[0] - center[0], o[1] - center[1]];
                 let a = r[0] * r[0] + r[1] * r[1];
@@ -1065,6 +1106,76 @@ mod tests {
         assert!(lum.iter().any(|&l| l > 220), "no board seen");
     }
 
+    /// A shopper between the camera and a sign hides it: at the frame's centre the depth is
+    /// the person's body and the colour their clothes'; beside the body the board is still
+    /// seen; a body that is not finite is left out, not drawn.
+    #[test]
+    fn a_person_in_front_of_a_sign_hides_it() {
+        use crate::raycast::PersonBody;
+        let world = builtin_worlds::load("store-like").expect("built in");
+        let scene = SceneRenderer::new(&world, &font()).expect("valid world");
+        let sign = &world.signs[0];
+        let (s, c) = sign.facing.sin_cos();
+        let centre = sign.board_centre();
+        // The camera 3 m in front of the sign at 1.2 m, tilted up at its centre; a person
+        // 0.8 m away (the sign hangs high: only a person near the camera hides it).
+        let cam = [centre[0] + 3.0 * c, centre[1] + 3.0 * s, 1.2];
+        let pitch = (centre[2] - 1.2).atan2(3.0);
+        let pose = CameraPose {
+            position: cam,
+            yaw: sign.facing + PI,
+            pitch,
+        };
+        let mid = [centre[0] + 2.2 * c, centre[1] + 2.2 * s];
+        // Legs 0.2 m apart across the line of sight, 0.06 m radius: a 0.16 m body radius.
+        let across = [-s, c];
+        let person = PersonBody {
+            legs: [
+                [mid[0] - 0.1 * across[0], mid[1] - 0.1 * across[1]],
+                [mid[0] + 0.1 * across[0], mid[1] + 0.1 * across[1]],
+            ],
+            leg_radius: 0.06,
+            height: 1.75,
+        };
+        let broken = PersonBody {
+            leg_radius: f32::NAN,
+            ..person
+        };
+        let look = Look {
+            noise_sigma: 0.0,
+            blur_sigma_px: 0.0,
+            ..Look::default()
+        };
+        let k = small_camera();
+        let clear = scene.render(&pose, &k, &look).expect("valid camera");
+        let hidden = scene
+            .render_with_people(&pose, &k, &look, &[person, broken])
+            .expect("valid camera");
+        // The frame's centre sees the board's: the body is 0.8 m off, the board 3 m (z-depths
+        // along the tilted axis).
+        let v = 120;
+        let d_clear = clear.depth_at(160, v).expect("the board");
+        let d_hidden = hidden.depth_at(160, v).expect("the body");
+        assert!(
+            (d_clear - 3.0 / pitch.cos()).abs() < 0.02,
+            "board at {d_clear}"
+        );
+        let body = (0.8 - 0.16) / pitch.cos();
+        assert!(
+            (d_hidden - body).abs() < 0.03,
+            "body at {d_hidden}, not {body}"
+        );
+        let px = hidden.rgb.get_pixel(160, v);
+        assert!(px[0] > px[2] && px[0] < 140, "clothes' colour, got {px:?}");
+        // 150 px to the side is 0.32 m off the line of sight at the body: clear of it.
+        assert_eq!(clear.depth_at(310, v), hidden.depth_at(310, v));
+        // Only the finite body is drawn: the frame with both equals the one with it alone.
+        let alone = scene
+            .render_with_people(&pose, &k, &look, &[person])
+            .expect("valid camera");
+        assert_eq!(alone.rgb, hidden.rgb);
+    }
+
     #[test]
     fn a_board_is_not_seen_from_behind_and_bad_intrinsics_are_refused() {
         let mut world = builtin_worlds::load("store-like").expect("built in");
@@ -1121,10 +1232,10 @@ mod tests {
             };
             let look = Look::default();
             let culled = scene
-                .render_culled(&pose, &k, &look, true)
+                .render_culled(&pose, &k, &look, &[], true)
                 .expect("valid camera");
             let full = scene
-                .render_culled(&pose, &k, &look, false)
+                .render_culled(&pose, &k, &look, &[], false)
                 .expect("valid camera");
             assert!(culled.rgb == full.rgb, "colour differs at {x}, {y}");
             let same = culled

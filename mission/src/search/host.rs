@@ -183,11 +183,11 @@ mod sim_host {
                 let now = self.sim.time().micros();
                 #[cfg(feature = "ocr")]
                 if let Some(camera) = &mut self.image_text {
-                    camera.step(now, self.sim.truth());
+                    camera.step(now, self.sim.truth(), self.sim.people());
                 }
                 #[cfg(feature = "apriltag")]
                 if let Some(camera) = &mut self.image_tags {
-                    camera.step(now, self.sim.truth());
+                    camera.step(now, self.sim.truth(), self.sim.people());
                 }
                 if now >= self.next_truth {
                     self.next_truth = now + 100_000;

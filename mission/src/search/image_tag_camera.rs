@@ -12,7 +12,8 @@
 //! simulated time, so a run stays a function of its seeds). Detection runs while the host
 //! advances the simulation, never inside a tick.
 //!
-//! Not drawn: people (they do not hide tags in these frames).
+//! The shoppers are drawn where they are at the capture (`SceneRenderer::render_with_people`):
+//! one standing in front of a shelf hides its tags.
 
 use crate::product_detection::{
     ProductDetectionConfig, TagDetectionError, TagDetector, TagFamilyPrints,
@@ -142,14 +143,15 @@ impl ImageTagCamera {
         })
     }
 
-    /// Called by the host after each physics step: captures and searches the three frames when
-    /// they are due.
-    pub fn step(&mut self, now_us: i64, truth: Pose2) {
+    /// Called by the host after each physics step, with the people where they are now:
+    /// captures and searches the three frames when they are due.
+    pub fn step(&mut self, now_us: i64, truth: Pose2, people: &contextslam_sim::people::People) {
         if now_us < self.next_capture_us {
             return;
         }
         self.next_capture_us = now_us.saturating_add(self.config.period_us.max(1));
         let release = now_us.saturating_add(self.config.latency_us);
+        let bodies: Vec<_> = people.bodies().collect();
         for (i, cam) in self.in_base.iter().enumerate() {
             let [x, y] = truth.transform_point([cam.position[0], cam.position[1]]);
             let world_pose = CameraPose {
@@ -162,7 +164,10 @@ impl ImageTagCamera {
                 ..Look::default()
             };
             let t0 = Instant::now();
-            let Ok(frame) = self.scene.render(&world_pose, &self.intrinsics, &look) else {
+            let Ok(frame) =
+                self.scene
+                    .render_with_people(&world_pose, &self.intrinsics, &look, &bodies)
+            else {
                 self.stats.errors += 1;
                 continue;
             };

@@ -13,7 +13,8 @@
 //! it never counts in a tick's compute: on a robot it runs on a thread of its own, as the
 //! filter does.
 //!
-//! Not drawn: people (they do not hide signs in these frames), product tags (the image tag
+//! The shoppers are drawn where they are at the capture (`SceneRenderer::render_with_people`),
+//! so one between the camera and a sign hides it. Not drawn: product tags (the image tag
 //! camera, `search::image_tag_camera`, renders frames of its own with them).
 
 use crate::context_identification::{IdentificationConfig, OcrError, TesseractReader, identify};
@@ -134,8 +135,9 @@ impl ImageTextCamera {
         })
     }
 
-    /// Called by the host after each physics step: captures and reads a frame when one is due.
-    pub fn step(&mut self, now_us: i64, truth: Pose2) {
+    /// Called by the host after each physics step, with the people where they are now:
+    /// captures and reads a frame when one is due.
+    pub fn step(&mut self, now_us: i64, truth: Pose2, people: &contextslam_sim::people::People) {
         if now_us < self.next_capture_us {
             return;
         }
@@ -150,13 +152,24 @@ impl ImageTextCamera {
             ..Look::default()
         };
         let t0 = Instant::now();
-        let Ok(frame) = self.scene.render(&world_pose, &self.intrinsics, &look) else {
+        let Ok(frame) = self.scene.render_with_people(
+            &world_pose,
+            &self.intrinsics,
+            &look,
+            &people.bodies().collect::<Vec<_>>(),
+        ) else {
             self.stats.errors += 1;
             return;
         };
         let render_ms = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = Instant::now();
-        let words = match self.reader.read(&frame.rgb) {
+        let words = match self.reader.read_rgbd(
+            &frame.rgb,
+            &frame.depth,
+            &self.intrinsics,
+            &self.in_base,
+            &self.ident,
+        ) {
             Ok(w) => w,
             Err(_) => {
                 self.stats.errors += 1;
