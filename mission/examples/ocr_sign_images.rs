@@ -90,6 +90,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
                 write_atomic(&file, &png)?;
             }
+            // The frame is written (or not wanted): dropped, so 960 frames of 3.7 MB are not
+            // all held until the tables are made.
+            let r = SignImageResult {
+                image: image::RgbImage::new(0, 0),
+                ..r
+            };
             results.push((name, r));
         }
     }

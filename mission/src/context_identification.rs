@@ -589,6 +589,8 @@ pub fn identify(
 #[cfg(feature = "ocr")]
 pub struct TesseractReader {
     engine: leptess::LepTess,
+    /// Plane views read so far ([`TesseractReader::read_rgbd`]).
+    views_read: u64,
 }
 
 #[cfg(feature = "ocr")]
@@ -611,7 +613,10 @@ impl TesseractReader {
         engine
             .set_variable(leptess::Variable::DebugFile, "/dev/null")
             .map_err(|e| OcrError::Engine(format!("debug_file: {e}")))?;
-        Ok(TesseractReader { engine })
+        Ok(TesseractReader {
+            engine,
+            views_read: 0,
+        })
     }
 
     /// Reads the words of an RGB image: at full size, then at [`SECOND_PASS_SCALE`] (the
@@ -679,6 +684,7 @@ impl TesseractReader {
         let views = oblique_planes(depth, k, camera, &cfg.rectification);
         for (pass, view) in (2u32..).zip(&views) {
             let seen = self.read_once(&warp_to_view(rgb, view)?)?;
+            self.views_read += 1;
             let (w, h) = (k.width as f32, k.height as f32);
             let back: Vec<OcrWord> = seen
                 .into_iter()
@@ -706,6 +712,12 @@ impl TesseractReader {
             words.extend(extra);
         }
         Ok(words)
+    }
+
+    /// Plane views read since the reader started (each one Tesseract pass more).
+    #[must_use]
+    pub fn views_read(&self) -> u64 {
+        self.views_read
     }
 
     /// One Tesseract pass over `rgb`.

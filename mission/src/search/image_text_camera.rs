@@ -69,6 +69,8 @@ pub struct ImageCameraStats {
     pub no_depth: u64,
     /// Frames OCR failed on.
     pub errors: u64,
+    /// Views of oblique boards read besides the frames (`plane_rectification`).
+    pub views: u64,
     /// Mean render time (ms).
     pub render_ms_mean: f64,
     /// Mean Tesseract time (ms).
@@ -192,6 +194,7 @@ impl ImageTextCamera {
         self.stats.render_ms_mean = (self.stats.render_ms_mean * n + render_ms) / (n + 1.0);
         self.stats.ocr_ms_mean = (self.stats.ocr_ms_mean * n + ocr_ms) / (n + 1.0);
         self.stats.frames += 1;
+        self.stats.views = self.reader.views_read();
         self.stats.lines += found.lines as u64;
         self.stats.rejected += found.rejected as u64;
         self.stats.no_depth += found.no_depth as u64;
