@@ -49,6 +49,7 @@
 //! is checked, non-finite points are skipped, and every loop is bounded by the lattice or the
 //! round count. Deterministic: no hashing, sorts with total orders.
 
+use contextslam_core::geometry::wrap_angle;
 use contextslam_hal::{CameraPose, PinholeIntrinsics};
 use std::f32::consts::{FRAC_PI_2, PI};
 
@@ -306,7 +307,7 @@ fn vertical_samples(
                 continue;
             }
             // A camera facing the surface looks along −n.
-            let heading = wrap(np[1].atan2(np[0]) + PI - camera.yaw);
+            let heading = wrap_angle(np[1].atan2(np[0]) + PI - camera.yaw);
             if heading.abs() >= FRAC_PI_2 {
                 continue;
             }
@@ -324,16 +325,6 @@ fn vertical_samples(
 fn straight(a: [f32; 3], b: [f32; 3], sin_bend: f32) -> bool {
     let c = cross(a, b);
     dot(a, b) > 0.0 && dot(c, c) <= sin_bend * sin_bend * dot(a, a) * dot(b, b)
-}
-
-fn wrap(a: f32) -> f32 {
-    let mut a = a % (2.0 * PI);
-    if a > PI {
-        a -= 2.0 * PI;
-    } else if a < -PI {
-        a += 2.0 * PI;
-    }
-    a
 }
 
 /// The oblique planes of a frame (see the [module docs](self)), each as the view that faces

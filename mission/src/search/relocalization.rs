@@ -1342,25 +1342,18 @@ pub fn turn_and_relocalize<H: crate::search::host::RobotHost>(
             }
             Phase::Drive { from } => {
                 let driven = (odo.x - from.x).hypot(odo.y - from.y);
-                // Blocked for good or done: turn again from here.
-                if driven >= turn.probe_m || (blocked(&scans) && elapsed + turn_us > budget_us) {
+                // Done; or blocked (a shopper stepped in) once half-way, or when waiting
+                // longer would leave no room for a turn: turn again from here. Blocked
+                // before that, it waits (the budget bounds it).
+                let give_way = blocked(&scans)
+                    && (driven >= 0.5 * turn.probe_m || elapsed + turn_us > budget_us);
+                if driven >= turn.probe_m || give_way {
                     probes += 1;
                     probed_m += driven;
                     phase = Phase::Turn {
                         turned: 0.0,
                         first_scan: scans.len(),
                     };
-                } else if blocked(&scans) {
-                    // Someone stepped in: wait here (the budget bounds it), or turn if the
-                    // probe has gone some way.
-                    if driven >= 0.5 * turn.probe_m {
-                        probes += 1;
-                        probed_m += driven;
-                        phase = Phase::Turn {
-                            turned: 0.0,
-                            first_scan: scans.len(),
-                        };
-                    }
                 }
             }
             _ => {}
